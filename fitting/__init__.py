@@ -1,0 +1,1 @@
+"""fitting: calibration of jaxdrum's hard-to-measure parameters against measured axial profiles."""

@@ -1,0 +1,38 @@
+"""jaxdrum: a differentiable JAX model of the free surface of granular beds in rotating drums.
+
+The cross-sectional surface is the Zik et al. (1994) Eq. [3], solved by a jit-compiled diffrax
+shooting solve with the fill-fraction constraint; the axial profile is Eq. [2] of "The geometric
+axial surface profiles of granular flows in rotating drums" (with A = 2 pi R L); the Chou & Lee
+(2009) Eq. [1] is fitted to it by least squares. SI units throughout; float64 is enabled on import.
+"""
+
+from . import _setup
+from ._setup import enable_compilation_cache
+from ._errors import InputError
+from ._params import (
+    ALIASES, GRAVITY, INPUT_FIELDS, REGIMES, Inputs, Lambda, basal_pressure, bulk_density,
+    canonical_input, critical_speed, froude, regime,
+)
+from ._slope import slope_from_rhs, surface_slope
+from ._surface import (
+    STATUS_NAMES, AzimuthalSurface, SolverSettings, chord_distance, solve_surface, surface_curve,
+)
+from ._axial import V_disp, axial_profile, azimuthal_area, chou_lee, fit_chou_lee
+from ._model import EFFECTS, SENSITIVITY_OUTPUTS, azimuthal, compiled_simulator, simulate
+from ._validate import validate_inputs
+from ._scene import ACCURACY, Scene, load_scene, parse_scene, resolved_scene
+from ._sweep import run_batched
+from ._run import Results, run_scene
+from ._output import results_dict, write_results
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ACCURACY", "ALIASES", "AzimuthalSurface", "EFFECTS", "GRAVITY", "INPUT_FIELDS", "InputError", "Inputs",
+    "Lambda", "REGIMES", "Results", "SENSITIVITY_OUTPUTS", "STATUS_NAMES", "Scene", "SolverSettings", "V_disp",
+    "axial_profile", "azimuthal", "azimuthal_area", "basal_pressure", "bulk_density", "canonical_input",
+    "chord_distance", "chou_lee", "compiled_simulator", "critical_speed", "enable_compilation_cache",
+    "fit_chou_lee", "froude", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
+    "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve",
+    "surface_slope", "validate_inputs", "write_results",
+]

@@ -1,0 +1,170 @@
+"""The forward model: physical inputs -> azimuthal surface -> axial profile -> Chou-Lee fit,
+computing only the effects asked for, with optional sensitivities (forward-mode Jacobians)."""
+
+from __future__ import annotations
+
+import collections
+import functools
+from typing import Iterable, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from ._axial import V_disp, axial_profile, fit_chou_lee
+from ._params import Inputs, Lambda, canonical_input, froude
+from ._surface import AzimuthalSurface, SolverSettings, solve_surface
+
+EFFECTS = ("azimuthal", "axial", "chou_lee")
+SENSITIVITY_OUTPUTS = ("y_mid", "y_end", "V_disp", "alpha_z")
+_NEEDS = {"azimuthal": (), "axial": ("azimuthal",), "chou_lee": ("azimuthal", "axial")}
+
+#: Number of times each stage was traced (not run) in this process. Tests use it to prove that
+#: the effects a scene does not ask for are never traced, hence never compiled or run.
+TRACE_COUNTS: collections.Counter = collections.Counter()
+
+
+def normalise_effects(effects: Iterable[str]) -> tuple[str, ...]:
+    """Validated, ordered tuple of effect names."""
+    effects = tuple(effects)
+    for e in effects:
+        if e not in EFFECTS:
+            import difflib
+
+            close = difflib.get_close_matches(e, EFFECTS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(f"simulate.effects: unknown effect {e!r}{hint}; valid: {', '.join(EFFECTS)}")
+    if not effects:
+        raise ValueError("simulate.effects: empty; valid: " + ", ".join(EFFECTS))
+    return tuple(e for e in EFFECTS if e in effects)
+
+
+def azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings()) -> AzimuthalSurface:
+    """The cross-sectional free surface of ``inputs`` in metres (origin on the drum axis)."""
+    TRACE_COUNTS["azimuthal"] += 1
+    return solve_surface(Lambda(inputs), inputs.friction, inputs.fill, settings).scaled(inputs.radius)
+
+
+def _axial_group(inputs: Inputs, surf: AzimuthalSurface) -> dict:
+    TRACE_COUNTS["axial"] += 1
+    return {
+        "V_disp": V_disp(surf.y_mid, surf.y_end, inputs.radius, inputs.length),
+        "y_center": surf.y_mid + inputs.radius,
+    }
+
+
+def _chou_lee_group(inputs: Inputs, surf: AzimuthalSurface, n_z: int) -> dict:
+    TRACE_COUNTS["chou_lee"] += 1
+    z = jnp.linspace(0.0, 1.0, n_z) * inputs.length
+    y = axial_profile(z, surf.y_mid, surf.y_end, inputs.radius, inputs.length)
+    y_c, alpha_z = fit_chou_lee(z, y, inputs.length)
+    return {"y_c": y_c, "alpha_z": alpha_z}
+
+
+def _forward(inputs: Inputs, effects: tuple[str, ...], settings: SolverSettings, n_z: int) -> dict:
+    surf = azimuthal(inputs, settings)
+    out = {"azimuthal": surf}
+    if "axial" in effects or "chou_lee" in effects:
+        out["axial"] = _axial_group(inputs, surf)
+    if "chou_lee" in effects:
+        out["chou_lee"] = _chou_lee_group(inputs, surf, n_z)
+    return out
+
+
+def _scalar(out: dict, name: str):
+    if name in ("y_mid", "y_end"):
+        return getattr(out["azimuthal"], name)
+    if name == "V_disp":
+        return out["axial"]["V_disp"]
+    return out["chou_lee"]["alpha_z"]
+
+
+def sensitivity_outputs(effects: Sequence[str]) -> tuple[str, ...]:
+    """Outputs whose sensitivities are reported for these effects."""
+    effects = normalise_effects(effects)
+    return tuple(
+        o for o in SENSITIVITY_OUTPUTS
+        if o in ("y_mid", "y_end") or (o == "V_disp" and "axial" in effects) or (o == "alpha_z" and "chou_lee" in effects)
+    )
+
+
+def simulate(
+    inputs: Inputs,
+    effects: Sequence[str] = EFFECTS,
+    sensitivities: Sequence[str] = (),
+    settings: SolverSettings = SolverSettings(),
+    n_z: int = 101,
+) -> dict:
+    """Run the model on one case (pure; jit/vmap it, or use ``compiled_simulator``).
+
+    Args:
+        inputs: physical inputs (SI units).
+        effects: which groups to compute, a subset of ``("azimuthal", "axial", "chou_lee")``; the
+            others are not traced. ``axial`` needs the azimuthal solve, ``chou_lee`` the axial profile.
+        sensitivities: input names (fields or aliases such as ``eta``, ``mu``, ``omega``) to
+            differentiate the outputs with respect to, by ``jax.jacfwd``; empty: none are traced.
+        settings: numerical settings of the shooting solve.
+        n_z: number of axial sample points of the Chou-Lee least-squares fit.
+
+    Returns:
+        dict with ``Lambda`` (-), ``omega`` (rad/s), ``froude`` (-), ``status`` (int), the
+        requested groups: ``azimuthal`` {y_mid, x_mid, y_end, x_end, x_start, y_start (m), fill (-),
+        newton_steps}, ``axial`` {V_disp, y_center (m)}, ``chou_lee`` {y_c (m), alpha_z (1/m)}, and if
+        asked ``sensitivities`` {output: {input: d output / d input (SI)}} and ``elasticities``
+        {output: {input: d ln output / d ln input (-)}}.
+    """
+    effects = normalise_effects(effects)
+    out = _forward(inputs, effects, settings, n_z)
+    surf = out["azimuthal"]
+    result = {
+        "Lambda": Lambda(inputs),
+        "omega": jnp.asarray(inputs.speed),
+        "froude": froude(inputs),
+        "status": surf.status,
+    }
+    if "azimuthal" in effects:
+        result["azimuthal"] = {
+            "y_mid": surf.y_mid, "x_mid": surf.x_mid, "y_end": surf.y_end, "x_end": surf.x_end,
+            "x_start": surf.x_start, "y_start": surf.y_start, "fill": surf.fill,
+            "newton_steps": surf.newton_steps,
+        }
+    for group in ("axial", "chou_lee"):
+        if group in effects:
+            result[group] = out[group]
+    if sensitivities:
+        result.update(_sensitivities(inputs, effects, tuple(sensitivities), settings, n_z))
+    return result
+
+
+def _sensitivities(inputs, effects, names, settings, n_z) -> dict:
+    TRACE_COUNTS["sensitivities"] += 1
+    fields = [canonical_input(n) for n in names]
+    outputs = sensitivity_outputs(effects)
+
+    def f(values):
+        x = inputs.replace(**dict(zip(fields, values)))
+        out = _forward(x, effects, settings, n_z)
+        return jnp.stack([_scalar(out, o) for o in outputs])
+
+    x0 = tuple(jnp.asarray(getattr(inputs, f), jnp.float64) for f in fields)
+    y0 = f(x0)
+    jac = jax.jacfwd(f)(x0)  # tuple over inputs of (n_outputs,)
+    sens = {o: {n: jac[j][i] for j, n in enumerate(names)} for i, o in enumerate(outputs)}
+    elas = {o: {n: jac[j][i] * x0[j] / y0[i] for j, n in enumerate(names)} for i, o in enumerate(outputs)}
+    return {"sensitivities": sens, "elasticities": elas}
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_simulator(
+    effects: tuple[str, ...] = EFFECTS,
+    sensitivities: tuple[str, ...] = (),
+    settings: SolverSettings = SolverSettings(),
+    n_z: int = 101,
+    batched: bool = True,
+):
+    """A jit-compiled (and, if ``batched``, vmapped) ``simulate`` for these static options.
+
+    Cached, so each combination is traced once per process. Call it with ``Inputs`` of float64
+    arrays (shape (N,) when batched) so that new values never retrace.
+    """
+    fn = functools.partial(simulate, effects=effects, sensitivities=sensitivities, settings=settings, n_z=n_z)
+    return jax.jit(jax.vmap(fn) if batched else fn)

@@ -1,0 +1,157 @@
+"""Figures: the azimuthal surface in the drum (Figure 2 of the paper), the axial profile with
+the fitted Chou-Lee curve (Figure 3), and outputs against swept inputs."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import jax
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ._axial import axial_profile, chou_lee, fit_chou_lee, V_disp as _V_disp
+from ._params import Inputs, Lambda
+from ._surface import SolverSettings, surface_curve
+
+_curve = jax.jit(surface_curve, static_argnames=("n_points", "settings"))
+
+
+def plot_azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings(), ax=None, label=None):
+    """Draw the drum, the bed and the free surface (cm), marking y_mid (inflection) and y_end (shoulder)."""
+    ax = ax or plt.subplots(figsize=(5.2, 5))[1]
+    R = float(inputs.radius)
+    pts = np.asarray(_curve(Lambda(inputs), inputs.friction, inputs.fill, n_points=401, settings=settings)) * R * 100
+    phi = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(R * 100 * np.cos(phi), R * 100 * np.sin(phi), color="0.3", lw=1.5)
+    a0 = np.arctan2(pts[-1, 1], pts[-1, 0]) % (2 * np.pi)
+    a1 = np.arctan2(pts[0, 1], pts[0, 0]) % (2 * np.pi)
+    arc = np.linspace(a1, a0 + (2 * np.pi if a0 < a1 else 0), 200)
+    bed = np.concatenate([pts, np.c_[R * 100 * np.cos(arc[::-1]), R * 100 * np.sin(arc[::-1])]])
+    ax.fill(bed[:, 0], bed[:, 1], color="tan", alpha=0.6, label="bed")
+    ax.plot(pts[:, 0], pts[:, 1], color="crimson", lw=2, label=label or "free surface, Eq. [3]")
+    i_mid = np.argmin(np.hypot(pts[:, 0], pts[:, 1]))
+    ax.plot(*pts[i_mid], "o", color="navy")
+    ax.annotate(f"$y_{{mid}}$ = {pts[i_mid, 1]:.2f} cm", pts[i_mid], xytext=(8, -14), textcoords="offset points", color="navy")
+    ax.plot(*pts[-1], "s", color="darkgreen")
+    ax.annotate(f"$y_{{end}}$ = {pts[-1, 1]:.2f} cm", pts[-1], xytext=(-70, 10), textcoords="offset points", color="darkgreen")
+    ax.axhline(0, color="0.8", lw=0.5)
+    ax.axvline(0, color="0.8", lw=0.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
+    ax.set_title(f"Azimuthal free surface, $\\Lambda$ = {float(Lambda(inputs)):.4g}, fill {float(inputs.fill):.2f}")
+    ax.legend(loc="lower right", fontsize=8)
+    return ax
+
+
+def plot_axial(inputs: Inputs, y_mid: float, y_end: float, ax=None, n_z: int = 101):
+    """Eq. [2] along the axis beside the least-squares Eq. [1] (Chou & Lee) fit, with V_disp marked (cm)."""
+    ax = ax or plt.subplots(figsize=(6, 4))[1]
+    R, L = float(inputs.radius), float(inputs.length)
+    z = np.linspace(0, L, n_z)
+    y = np.asarray(axial_profile(z, y_mid, y_end, R, L))
+    y_c, a_z = (float(v) for v in fit_chou_lee(z, y, L))
+    ax.plot(z * 100, y * 100, color="crimson", lw=2, label="Eq. [2] (this model)")
+    zz = z[::5]
+    ax.plot(zz * 100, np.asarray(chou_lee(zz, y_c, a_z, L)) * 100, "o", mfc="none", color="navy",
+            label=f"Eq. [1] fit: $y_c$ = {y_c*100:.2f} cm, $\\alpha_z$ = {a_z:.3g} 1/m")
+    vd = float(_V_disp(y_mid, y_end, R, L))
+    ax.annotate("", xy=(L * 100, y[0] * 100), xytext=(L * 100, (y[0] - vd) * 100), arrowprops=dict(arrowstyle="<->", color="k"))
+    ax.hlines((y[0] - vd) * 100, L * 50, L * 100, colors="0.5", linestyles=":")
+    ax.text(L * 100 * 0.95, (y[0] - vd / 2) * 100, f"$V_{{disp}}$ = {vd*100:.3f} cm", ha="right", va="center")
+    ax.set_xlabel("axial position z (cm)")
+    ax.set_ylabel("surface height above drum bottom y (cm)")
+    ax.set_title("Axial surface profile")
+    ax.legend(fontsize=8, loc="upper center")
+    return ax
+
+
+def plot_sweep(results, output: str, ax=None):
+    """An output against the first swept input, one line per combination of the others."""
+    ax = ax or plt.subplots(figsize=(6, 4))[1]
+    keys = list(results.varying)
+    x = results.varying[keys[0]]
+    y = results.outputs[output]
+    scale, unit = _unit(output)
+    if results.scene.sweep_mode == "grid" and len(keys) > 1:
+        shape = results.scene.grid_shape
+        xs = x.reshape(shape)
+        ys = y.reshape(shape)
+        others = np.moveaxis(ys, 0, -1).reshape(-1, shape[0])
+        ox = np.moveaxis(xs, 0, -1).reshape(-1, shape[0])
+        labels = [", ".join(f"{k.split('.')[-1]}={results.varying[k].reshape(shape)[(0,) + idx]:g}" for k, idx in zip(keys[1:], [idx] * (len(keys) - 1)))
+                  for idx in np.ndindex(*shape[1:])]
+        for xi, yi, lab in zip(ox, others, labels):
+            ax.plot(xi, yi * scale, "o-", ms=3, label=lab)
+        if len(labels) <= 8:
+            ax.legend(fontsize=7)
+    else:
+        order = np.argsort(x)
+        ax.plot(x[order], y[order] * scale, "o-", ms=3)
+    ax.set_xlabel(_input_label(keys[0]))
+    ax.set_ylabel(f"{output} ({unit})")
+    return ax
+
+
+_INPUT_UNITS = {"radius": "m", "length": "m", "particle_density": "kg/m^3", "particle_diameter": "m",
+                "layer_depth": "particle diameters", "repose_angle": "deg", "granular_viscosity": "Pa s",
+                "speed": "rad/s", "gravity": "m/s^2"}
+
+
+def _input_label(key: str) -> str:
+    name = key.split(".")[-1]
+    return f"{key} ({_INPUT_UNITS.get(name, '-')})"
+
+
+def _unit(output: str) -> tuple[float, str]:
+    if output.startswith(("azimuthal.", "axial.")) and not output.endswith(("fill", "newton_steps")) or output == "chou_lee.y_c":
+        return 100.0, "cm"
+    if output == "chou_lee.alpha_z":
+        return 1.0, "1/m"
+    if output == "omega":
+        return 1.0, "rad/s"
+    return 1.0, "SI" if output.startswith("sensitivities") else "-"
+
+
+def scene_figures(results) -> dict[str, plt.Figure]:
+    """The figures ``jaxdrum run`` writes, by file name."""
+    figs = {}
+    scene = results.scene
+    if not scene.sweep:
+        inputs = jax.tree_util.tree_map(lambda a: a[0], scene.inputs())
+        fig, ax = plt.subplots(figsize=(5.2, 5))
+        plot_azimuthal(inputs, scene.settings, ax)
+        fig.tight_layout()
+        figs["azimuthal.png"] = fig
+        if "axial" in scene.effects or "chou_lee" in scene.effects:
+            fig, ax = plt.subplots(figsize=(6.4, 4.2))
+            plot_axial(inputs, float(results["azimuthal.y_mid"][0]) if "azimuthal.y_mid" in results.outputs else _ymid(inputs, scene),
+                       float(results["azimuthal.y_end"][0]) if "azimuthal.y_end" in results.outputs else _yend(inputs, scene), ax,
+                       scene.axial_points)
+            fig.tight_layout()
+            figs["axial.png"] = fig
+        return figs
+    wanted = [k for k in ("azimuthal.y_mid", "azimuthal.y_end", "axial.V_disp", "chou_lee.alpha_z") if k in results.outputs]
+    fig, axes = plt.subplots(1, len(wanted), figsize=(4.2 * len(wanted), 3.8), squeeze=False)
+    for ax, out in zip(axes[0], wanted):
+        plot_sweep(results, out, ax)
+    fig.suptitle(f"Sweep over {', '.join(results.varying)} ({results.n_cases} cases)")
+    fig.tight_layout()
+    figs["sweep.png"] = fig
+    return figs
+
+
+def _features(inputs, scene):
+    from ._model import azimuthal
+
+    s = jax.jit(azimuthal, static_argnames="settings")(inputs, settings=scene.settings)
+    return float(s.y_mid), float(s.y_end)
+
+
+def _ymid(inputs, scene):
+    return _features(inputs, scene)[0]
+
+
+def _yend(inputs, scene):
+    return _features(inputs, scene)[1]

@@ -1,0 +1,91 @@
+"""The ``jaxdrum`` command line: ``jaxdrum run [SCENE] [--out DIR]`` and plug-in commands.
+
+Other packages add subcommands through the ``jaxdrum.commands`` entry-point group (a callable
+taking the argparse subparsers object); ``fitting`` adds ``jaxdrum fit`` this way, so jaxdrum
+itself never imports the inverse layer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from importlib.metadata import entry_points
+
+
+def _summary(results) -> str:
+    o = results.outputs
+    lines = []
+    if results.n_cases == 1 and not results.scene.sweep:
+        lines.append(f"Lambda = {o['Lambda'][0]:.6g}   omega = {o['omega'][0]:.6g} rad/s   Fr = {o['froude'][0]:.4g} ({results.regime[0]})   status: {results.status[0]}")
+        if "azimuthal.y_mid" in o:
+            lines.append(
+                f"azimuthal: y_mid = {o['azimuthal.y_mid'][0]*100:.4f} cm   y_end = {o['azimuthal.y_end'][0]*100:.4f} cm   "
+                f"toe = ({o['azimuthal.x_start'][0]*100:.3f}, {o['azimuthal.y_start'][0]*100:.3f}) cm   fill = {o['azimuthal.fill'][0]:.12g}"
+            )
+        if "axial.V_disp" in o:
+            lines.append(f"axial:     V_disp = {o['axial.V_disp'][0]*100:.4f} cm   y_center = {o['axial.y_center'][0]*100:.4f} cm")
+        if "chou_lee.alpha_z" in o:
+            lines.append(f"chou_lee:  y_c = {o['chou_lee.y_c'][0]*100:.4f} cm   alpha_z = {o['chou_lee.alpha_z'][0]:.6g} 1/m")
+        for k, v in o.items():
+            if k.startswith("sensitivities."):
+                lines.append(f"{k} = {v[0]:.6g}")
+    else:
+        ok = int((results.status == "ok").sum())
+        lines.append(f"{results.n_cases} cases ({ok} ok) over {', '.join(results.varying)}")
+        for k in ("azimuthal.y_end", "axial.V_disp"):
+            if k in o:
+                lines.append(f"{k}: min {np.nanmin(o[k])*100:.4f} cm, max {np.nanmax(o[k])*100:.4f} cm")
+    return "\n".join(lines)
+
+
+def _cmd_run(args) -> int:
+    from . import enable_compilation_cache, load_scene, run_scene, write_results
+
+    scene = load_scene(args.scene)  # validates before anything is compiled
+    enable_compilation_cache()
+    t0 = time.perf_counter()
+    results = run_scene(scene, progress=None if not args.quiet else False)
+    t1 = time.perf_counter()
+    files = write_results(results, args.out, figures=not args.no_figures)
+    t2 = time.perf_counter()
+    if not args.quiet:
+        print(f"jaxdrum run: {args.scene or 'Table I (default scene)'}")
+        print(_summary(results))
+        print(f"wrote {', '.join(str(f) for f in files)}  (solve {t1 - t0:.2f} s, write {t2 - t1:.2f} s)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jaxdrum", description="Free surface of granular beds in rotating drums (Zik model, axial profile Eq. [2]).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="solve a scene (default: the paper's Table I) and write results")
+    run.add_argument("scene", nargs="?", default=None, help="scene TOML file (default: Table I)")
+    run.add_argument("--out", default="jaxdrum-out", help="output directory (default: ./jaxdrum-out)")
+    run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    run.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    run.set_defaults(func=_cmd_run)
+    for ep in entry_points(group="jaxdrum.commands"):
+        ep.load()(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from ._errors import InputError
+
+    try:
+        return args.func(args)
+    except InputError as err:
+        print(f"jaxdrum {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jaxdrum: interrupted; nothing written", file=sys.stderr)
+        return 130
+
+
+import numpy as np  # noqa: E402  (used by _summary; kept below to keep `jaxdrum --help` light)
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,373 @@
+"""Independent SciPy reference solver for the rotating-drum free surface.
+
+This module is the *independent reference* used by the tests.  It was written
+without looking at (and does not import) the ``jaxdrum`` package; it uses only
+numpy / scipy and has no side effects at import time.
+
+Physics (Zik et al. 1994)
+-------------------------
+Dimensionless coordinates in units of the drum radius R (R = 1), origin on the
+drum axis, x horizontal, Y up, the bed rising to the right.  The free surface
+Y(x) obeys
+
+    Lambda * (Y' - mu) * (1 + Y'^2) = 1 - x^2 - Y^2,        (Zik eq. [3])
+
+with Lambda > 0 and 0 <= mu < sqrt(3).  The bed is the part of the unit disk
+below / right of the curve and the fill fraction is alpha = bed area / pi.
+
+Formulation used here
+---------------------
+* Write the slope as t = tan(theta).  The cubic (t - mu)(1 + t^2) = c with
+  c = (1 - r^2)/Lambda has exactly one real root for every real c because
+  mu^2 < 3 (its derivative 3t^2 - 2 mu t + 1 > 0).  It is solved in closed form
+  (cancellation-free Cardano) plus one Newton polish.  The tangent angle
+  theta(r) is therefore a smooth function of the distance r to the axis only.
+* The surface is an integral curve of the unit direction field
+  (cos theta(r), sin theta(r)), integrated in arc length s:
+      dx/ds = cos theta,  dY/ds = sin theta,
+      dA/ds = (x sin theta - Y cos theta) / 2      (Green's theorem area).
+  Arc length makes nearly vertical surfaces (small Lambda) harmless.
+* d(r^2/2)/ds = x cos + Y sin vanishes at most once (its derivative is 1 there),
+  so r has a single minimum on the curve: the inflection point, i.e. the point
+  closest to the axis.  The family of curves is parametrised by the signed
+  distance d in (-1, 1) of that point from the axis:
+      P_mid = d * (-sin theta_m, cos theta_m),  theta_m = theta(|d|),
+  (d > 0: surface up/left of the axis, fill > 1/2).  From P_mid the curve is
+  integrated forward (to the shoulder) and backward (to the toe) until r = 1
+  (terminal events).  Integrating outward from the inflection point is the
+  numerically stable direction.
+* Bed area = (arc angle from toe counter-clockwise to shoulder)/2 - (Green
+  integral along the curve from toe to shoulder); fill = area / pi.
+* The fill fraction is a monotone function of d (integral curves do not
+  cross).  The shooting variable is p = "fill of the straight chord at distance
+  d" (exact in both limits Lambda -> 0 and Lambda -> infinity, so fill(p) ~ p),
+  and brentq solves fill(p) = alpha.
+* Integrator: DOP853 (explicit, rtol = rtol, atol = rtol).  For small Lambda the
+  surface may hug the shell inside the O(Lambda) boundary layer (when the
+  vertical middle part meets the shell outside the arc where an exit with slope
+  mu is possible); that slow manifold is attracting with rate ~ 2/Lambda, i.e.
+  stiff, so for Lambda < STIFF_LAMBDA the implicit Radau method (analytic
+  Jacobian) is used, with the terminal point re-integrated to a step end and
+  Newton-corrected onto the shell (Radau's dense output is of lower order).
+
+Units: everything returned by ``reference_surface`` is dimensionless (R = 1);
+``reference_features`` returns metres.
+"""
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+__all__ = [
+    "slope_root",
+    "reference_surface",
+    "reference_features",
+    "STIFF_LAMBDA",
+]
+
+#: below this Lambda the (stiff) Radau integrator is used instead of DOP853
+STIFF_LAMBDA = 3e-3
+
+#: in "hybrid" mode Radau takes over where c = (1 - r^2)/Lambda < C_SWITCH
+C_SWITCH = 10.0
+
+#: arc length (in units of Lambda) the explicit solver may spend in the layer
+HUG_BUDGET = 100.0
+
+#: implicit solver used where the surface hugs the shell
+STIFF_METHOD = "Radau"
+
+_TWO_PI = 2.0 * math.pi
+
+
+def slope_root(c, mu):
+    """Real root t of (t - mu) * (1 + t^2) = c, for 0 <= mu < sqrt(3), any real c."""
+    p = 1.0 - mu * mu / 3.0
+    q = -2.0 * mu ** 3 / 27.0 - 2.0 * mu / 3.0 - c
+    disc = math.sqrt(0.25 * q * q + p * p * p / 27.0)
+    a = (0.5 * abs(q) + disc) ** (1.0 / 3.0)
+    if q > 0.0:
+        a = -a
+    t = a - p / (3.0 * a) + mu / 3.0
+    # one Newton polish on the well-conditioned factored form
+    f = (t - mu) * (1.0 + t * t) - c
+    t -= f / (3.0 * t * t - 2.0 * mu * t + 1.0)
+    return t
+
+
+def _cartesian_system(Lam, mu, sigma):
+    """Cartesian form, state (x, Y, A), used away from the shell."""
+    inv_lam = 1.0 / Lam
+
+    def rhs(s, y):
+        x = y[0]
+        Y = y[1]
+        t = slope_root((1.0 - x * x - Y * Y) * inv_lam, mu)
+        ct = 1.0 / math.sqrt(1.0 + t * t)
+        st = t * ct
+        return np.array([sigma * ct, sigma * st, 0.5 * (x * st - Y * ct)])
+
+    return rhs
+
+
+def _polar_system(Lam, mu, sigma, ell):
+    """Polar form near the shell, state (phi, w, A) with w = (1 - r^2)/ell.
+
+    The shell is w = 0 exactly, so the exit point is well conditioned even
+    where the surface meets the shell at a grazing angle (shell hugging).
+    Returns rhs, analytic Jacobian and the terminal shell event.
+    """
+    k = ell / Lam  # c = k * w
+
+    def _common(y):
+        phi = y[0]
+        w = y[1]
+        r = math.sqrt(max(1.0 - ell * w, 0.01))  # clamp: guards wild trial stages only
+        t = slope_root(k * w, mu)
+        ct = 1.0 / math.sqrt(1.0 + t * t)
+        st = t * ct
+        cp = math.cos(phi)
+        sp = math.sin(phi)
+        C = ct * cp + st * sp  # cos(theta - phi)
+        S = st * cp - ct * sp  # sin(theta - phi)
+        return r, t, ct, C, S
+
+    def rhs(s, y):
+        r, t, ct, C, S = _common(y)
+        return np.array([sigma * S / r, -2.0 * sigma * r * C / ell, 0.5 * r * S])
+
+    def jac(s, y):
+        r, t, ct, C, S = _common(y)
+        th_w = ct * ct * k / (3.0 * t * t - 2.0 * mu * t + 1.0)  # d theta / d w
+        r_w = -0.5 * ell / r
+        return np.array([
+            [-sigma * C / r, sigma * (C * th_w / r - S * r_w / (r * r)), 0.0],
+            [-2.0 * sigma * r * S / ell, -2.0 * sigma * (r_w * C - r * S * th_w) / ell, 0.0],
+            [-0.5 * r * C, 0.5 * (r_w * S + r * C * th_w), 0.0],
+        ])
+
+    def shell(s, y):
+        return y[1]
+
+    shell.terminal = True
+    shell.direction = -1.0
+    return rhs, jac, shell
+
+
+def _refine_to_shell(rhs, jac, s_prev, y_prev, s_e, y_e, rtol, atol):
+    """Radau only: make the terminal point a step end rather than a value of
+    Radau's (lower-order) dense output, Newton-correcting s onto w = 0."""
+    for _ in range(4):
+        if s_e <= s_prev:
+            break
+        sub = solve_ivp(rhs, (s_prev, s_e), y_prev, method="Radau",
+                        rtol=rtol, atol=atol, jac=jac)
+        y_e = sub.y[:, -1]
+        dw = rhs(s_e, y_e)[1]
+        if dw >= 0.0:
+            break
+        ds = -y_e[1] / dw
+        s_e += ds
+        if abs(ds) <= 1e-15 * (1.0 + abs(s_e)):
+            break
+    return s_e, y_e
+
+
+def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
+    """Integrate from the inflection point y0 = (x, Y, 0) to the shell.
+
+    Phase 1 (Cartesian, DOP853) runs until r^2 = q_sw, the edge of the
+    boundary layer c = (1 - r^2)/Lambda = C_SWITCH (but at least r^2 >= 1/4);
+    phase 2 (polar, Radau if stiff else DOP853) runs to the shell.
+    Returns (x_exit, Y_exit, phi_exit, A) with A = int (x dY - Y dx)/2 ds.
+    """
+    ell = min(Lam, 1.0)
+    q_sw = max(1.0 - Lam * C_SWITCH, 0.25)
+    s_max = 4.0 * math.pi + 4.0
+    y0 = np.asarray(y0, dtype=float)
+    s0 = 0.0
+    if y0[0] ** 2 + y0[1] ** 2 < q_sw:
+        rhs_c = _cartesian_system(Lam, mu, sigma)
+
+        def layer(s, y):
+            return y[0] * y[0] + y[1] * y[1] - q_sw
+
+        layer.terminal = True
+        layer.direction = 1.0
+        sol = solve_ivp(rhs_c, (0.0, s_max), y0, method="DOP853",
+                        rtol=rtol, atol=atol, events=layer)
+        if sol.status != 1 or len(sol.t_events[0]) == 0:
+            raise RuntimeError("surface did not reach the layer: %s" % sol.message)
+        s0 = float(sol.t_events[0][0])
+        y0 = np.array(sol.y_events[0][0], dtype=float)
+    z0 = np.array([math.atan2(y0[1], y0[0]),
+                   (1.0 - y0[0] * y0[0] - y0[1] * y0[1]) / ell, y0[2]])
+    rhs, jac, shell = _polar_system(Lam, mu, sigma, ell)
+    events = [shell]
+    if stiff:
+        # explicit until the surface has run HUG_BUDGET * Lambda of arc length
+        # inside the layer without reaching the shell (i.e. it hugs the shell)
+        s_budget = s0 + HUG_BUDGET * Lam
+
+        def budget(s, y):
+            return s - s_budget
+
+        budget.terminal = True
+        budget.direction = 1.0
+        events.append(budget)
+    sol = solve_ivp(rhs, (s0, s0 + s_max), z0, method="DOP853",
+                    rtol=rtol, atol=atol, events=events)
+    if sol.status != 1:
+        raise RuntimeError("surface did not reach the shell: %s" % sol.message)
+    if len(sol.t_events[0]):
+        s_e = float(sol.t_events[0][0])
+        z_e = np.array(sol.y_events[0][0], dtype=float)
+    else:
+        # stiff phase along the shell
+        s1 = float(sol.t[-1])
+        z1 = sol.y[:, -1]
+        kw = dict(rtol=rtol, atol=atol, events=shell)
+        if STIFF_METHOD != "LSODA":
+            kw["jac"] = jac
+        sol = solve_ivp(rhs, (s1, s1 + s_max), z1, method=STIFF_METHOD, **kw)
+        if sol.status != 1 or len(sol.t_events[0]) == 0:
+            raise RuntimeError("surface did not reach the shell: %s" % sol.message)
+        s_e = float(sol.t_events[0][0])
+        z_e = np.array(sol.y_events[0][0], dtype=float)
+        if STIFF_METHOD == "Radau":
+            if len(sol.t) >= 2:
+                s_prev, z_prev = float(sol.t[-2]), sol.y[:, -2]
+            else:
+                s_prev, z_prev = s1, z1
+            s_e, z_e = _refine_to_shell(rhs, jac, s_prev, z_prev, s_e, z_e, rtol, atol)
+    phi = float(z_e[0])
+    r = math.sqrt(max(0.0, 1.0 - ell * float(z_e[1])))
+    return r * math.cos(phi), r * math.sin(phi), phi, float(z_e[2])
+
+
+def _chord_distance(p):
+    """Signed distance d of a straight chord whose 'bed' side has fill p."""
+    if p == 0.5:
+        return 0.0
+    small = min(p, 1.0 - p) * math.pi  # area of the small segment
+
+    def g(e):
+        return math.acos(e) - e * math.sqrt(max(0.0, 1.0 - e * e)) - small
+
+    e = brentq(g, 0.0, 1.0, xtol=1e-17, rtol=8.9e-16, maxiter=200)
+    return e if p > 0.5 else -e
+
+
+def _shoot(Lam, mu, d, rtol, atol, stiff):
+    """Integrate the curve whose inflection point is at signed distance d."""
+    t_m = slope_root((1.0 - d * d) / Lam, mu)
+    c_m = 1.0 / math.sqrt(1.0 + t_m * t_m)
+    s_m = t_m * c_m
+    x_m, y_m = -d * s_m, d * c_m
+    y0 = np.array([x_m, y_m, 0.0])
+    xe, ye, phi_e, a_e = _integrate_branch(Lam, mu, +1.0, y0, rtol, atol, stiff)
+    xs, ys, phi_s, a_s = _integrate_branch(Lam, mu, -1.0, y0, rtol, atol, stiff)
+    green = a_e + a_s  # int_toe^shoulder (x dY - Y dx)/2
+    arc = (phi_e - phi_s) % _TWO_PI  # counter-clockwise from toe to shoulder
+    area = 0.5 * arc - green
+    return dict(
+        x_mid=x_m, y_mid=y_m,
+        x_end=xe, y_end=ye,
+        x_start=xs, y_start=ys,
+        fill=float(area / math.pi), d=d,
+    )
+
+
+def reference_surface(Lambda, mu, alpha, rtol=1e-12, atol=None, stiff=None):
+    """Free surface of the bed for given Lambda, friction mu and fill fraction.
+
+    Parameters
+    ----------
+    Lambda : float > 0
+    mu : float, 0 <= mu < sqrt(3)
+    alpha : float, 0 < alpha < 1 (fill fraction = bed area / (pi R^2))
+    rtol : integrator relative tolerance (atol defaults to rtol)
+    method : None (auto: DOP853, or Radau for Lambda < STIFF_LAMBDA) or an
+        explicit solve_ivp method name.
+
+    Returns
+    -------
+    dict with dimensionless (R = 1) keys
+        x_mid, y_mid     inflection point (point of the surface closest to the axis)
+        x_end, y_end     shoulder (upper-right end on the shell)
+        x_start, y_start toe (lower-left end on the shell)
+        fill             fill fraction achieved by the returned curve
+        d                signed distance of the inflection point from the axis
+    """
+    Lambda = float(Lambda)
+    mu = float(mu)
+    alpha = float(alpha)
+    if not Lambda > 0.0:
+        raise ValueError("Lambda must be > 0")
+    if not 0.0 <= mu < math.sqrt(3.0):
+        raise ValueError("need 0 <= mu < sqrt(3)")
+    if not 0.0 < alpha < 1.0:
+        raise ValueError("need 0 < alpha < 1")
+    if atol is None:
+        atol = rtol
+    if stiff is None:
+        stiff = Lambda < STIFF_LAMBDA
+
+    cache = {}
+
+    def resid(p):
+        r = cache.get(p)
+        if r is None:
+            r = _shoot(Lambda, mu, _chord_distance(p), rtol, atol, stiff)
+            cache[p] = r
+        return r["fill"] - alpha
+
+    # bracket search in the chord-fill variable p (fill(p) ~ p)
+    p0 = alpha
+    f0 = resid(p0)
+    if f0 == 0.0:
+        return dict(cache[p0])
+    step = -1.5 * f0
+    lo_p, hi_p = None, None
+    p_prev, f_prev = p0, f0
+    for _ in range(60):
+        p1 = p_prev + step
+        # stay strictly inside (0, 1): approach the ends geometrically
+        if p1 <= 0.0:
+            p1 = 0.5 * p_prev
+        elif p1 >= 1.0:
+            p1 = 0.5 * (1.0 + p_prev)
+        f1 = resid(p1)
+        if f1 == 0.0:
+            return dict(cache[p1])
+        if (f1 > 0.0) != (f0 > 0.0):
+            lo_p, hi_p = (p1, p_prev) if p1 < p_prev else (p_prev, p1)
+            break
+        p_prev, f_prev = p1, f1
+        step *= 2.0
+    if lo_p is None:
+        raise RuntimeError("could not bracket the fill fraction")
+    p_star = brentq(resid, lo_p, hi_p, xtol=1e-16, rtol=8.9e-16, maxiter=200)
+    # return the best evaluated curve (brentq's root is one of them)
+    best = min(cache.values(), key=lambda r: abs(r["fill"] - alpha))
+    if p_star in cache and abs(cache[p_star]["fill"] - alpha) <= abs(best["fill"] - alpha):
+        best = cache[p_star]
+    return dict(best)
+
+
+def reference_features(R, L, Lambda, mu, alpha, rtol=1e-12):
+    """Dimensional features (metres) of the surface in a drum of radius R (m).
+
+    Returns dict with
+        y_mid  : height of the inflection point above the axis (m)
+        y_end  : height of the shoulder above the axis (m)
+        V_disp : (y_end - y_mid) * L / (8 pi R)  (m)
+    plus x_mid, x_end, x_start, y_start (m) and the dimensionless 'fill'.
+    """
+    s = reference_surface(Lambda, mu, alpha, rtol=rtol)
+    out = {k: s[k] * R for k in ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start")}
+    out["V_disp"] = (out["y_end"] - out["y_mid"]) * L / (8.0 * math.pi * R)
+    out["fill"] = s["fill"]
+    return out
