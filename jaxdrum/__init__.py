@@ -27,12 +27,23 @@ from ._output import results_dict, write_results
 
 __version__ = "0.1.0"
 
+_PLOTS = ("plot_azimuthal", "plot_axial", "plot_sweep", "scene_figures")
+
+
+def __getattr__(name):  # plotting is imported on first use, so `import jaxdrum` stays light
+    if name in _PLOTS:
+        from . import _plots
+
+        return getattr(_plots, name)
+    raise AttributeError(f"module 'jaxdrum' has no attribute {name!r}")
+
+
 __all__ = [
     "ACCURACY", "ALIASES", "AzimuthalSurface", "EFFECTS", "GRAVITY", "INPUT_FIELDS", "InputError", "Inputs",
     "Lambda", "REGIMES", "Results", "SENSITIVITY_OUTPUTS", "STATUS_NAMES", "Scene", "SolverSettings", "V_disp",
     "axial_profile", "azimuthal", "azimuthal_area", "basal_pressure", "bulk_density", "canonical_input",
     "chord_distance", "chou_lee", "compiled_simulator", "critical_speed", "enable_compilation_cache",
-    "fit_chou_lee", "froude", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
+    "fit_chou_lee", "froude", "plot_axial", "plot_azimuthal", "plot_sweep", "scene_figures", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
     "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve",
     "surface_slope", "validate_inputs", "write_results",
 ]

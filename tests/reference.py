@@ -76,8 +76,11 @@ C_SWITCH = 10.0
 #: arc length (in units of Lambda) the explicit solver may spend in the layer
 HUG_BUDGET = 100.0
 
+#: tolerance of the coarse pre-solve (used when rtol is tighter than this)
+COARSE_RTOL = 1e-8
+
 #: implicit solver used where the surface hugs the shell
-STIFF_METHOD = "Radau"
+STIFF_METHOD = "BDF"
 
 _TWO_PI = 2.0 * math.pi
 
@@ -97,8 +100,12 @@ def slope_root(c, mu):
     return t
 
 
-def _cartesian_system(Lam, mu, sigma):
-    """Cartesian form, state (x, Y, A), used away from the shell."""
+def _cartesian_system(Lam, mu, sigma, xm, ym):
+    """Cartesian form, state (x, Y, A), used away from the shell.
+
+    A accumulates the Green integral ((x - xm) dY - (Y - ym) dx)/2 with the
+    origin shifted to the inflection point (xm, ym): A stays small, so its
+    relative error does not swamp small fills."""
     inv_lam = 1.0 / Lam
 
     def rhs(s, y):
@@ -107,12 +114,12 @@ def _cartesian_system(Lam, mu, sigma):
         t = slope_root((1.0 - x * x - Y * Y) * inv_lam, mu)
         ct = 1.0 / math.sqrt(1.0 + t * t)
         st = t * ct
-        return np.array([sigma * ct, sigma * st, 0.5 * (x * st - Y * ct)])
+        return np.array([sigma * ct, sigma * st, 0.5 * ((x - xm) * st - (Y - ym) * ct)])
 
     return rhs
 
 
-def _polar_system(Lam, mu, sigma, ell):
+def _polar_system(Lam, mu, sigma, ell, xm, ym):
     """Polar form near the shell, state (phi, w, A) with w = (1 - r^2)/ell.
 
     The shell is w = 0 exactly, so the exit point is well conditioned even
@@ -132,20 +139,21 @@ def _polar_system(Lam, mu, sigma, ell):
         sp = math.sin(phi)
         C = ct * cp + st * sp  # cos(theta - phi)
         S = st * cp - ct * sp  # sin(theta - phi)
-        return r, t, ct, C, S
+        return r, t, ct, st, C, S
 
     def rhs(s, y):
-        r, t, ct, C, S = _common(y)
-        return np.array([sigma * S / r, -2.0 * sigma * r * C / ell, 0.5 * r * S])
+        r, t, ct, st, C, S = _common(y)
+        return np.array([sigma * S / r, -2.0 * sigma * r * C / ell,
+                         0.5 * (r * S - xm * st + ym * ct)])
 
     def jac(s, y):
-        r, t, ct, C, S = _common(y)
+        r, t, ct, st, C, S = _common(y)
         th_w = ct * ct * k / (3.0 * t * t - 2.0 * mu * t + 1.0)  # d theta / d w
         r_w = -0.5 * ell / r
         return np.array([
             [-sigma * C / r, sigma * (C * th_w / r - S * r_w / (r * r)), 0.0],
             [-2.0 * sigma * r * S / ell, -2.0 * sigma * (r_w * C - r * S * th_w) / ell, 0.0],
-            [-0.5 * r * C, 0.5 * (r_w * S + r * C * th_w), 0.0],
+            [-0.5 * r * C, 0.5 * (r_w * S + (r * C - xm * ct - ym * st) * th_w), 0.0],
         ])
 
     def shell(s, y):
@@ -181,15 +189,16 @@ def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
     Phase 1 (Cartesian, DOP853) runs until r^2 = q_sw, the edge of the
     boundary layer c = (1 - r^2)/Lambda = C_SWITCH (but at least r^2 >= 1/4);
     phase 2 (polar, Radau if stiff else DOP853) runs to the shell.
-    Returns (x_exit, Y_exit, phi_exit, A) with A = int (x dY - Y dx)/2 ds.
+    Returns (x_exit, Y_exit, phi_exit, A), A = int ((x-x0) dY - (Y-y0) dx)/2.
     """
     ell = min(Lam, 1.0)
     q_sw = max(1.0 - Lam * C_SWITCH, 0.25)
     s_max = 4.0 * math.pi + 4.0
     y0 = np.asarray(y0, dtype=float)
+    xm, ym = float(y0[0]), float(y0[1])
     s0 = 0.0
     if y0[0] ** 2 + y0[1] ** 2 < q_sw:
-        rhs_c = _cartesian_system(Lam, mu, sigma)
+        rhs_c = _cartesian_system(Lam, mu, sigma, xm, ym)
 
         def layer(s, y):
             return y[0] * y[0] + y[1] * y[1] - q_sw
@@ -204,7 +213,7 @@ def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
         y0 = np.array(sol.y_events[0][0], dtype=float)
     z0 = np.array([math.atan2(y0[1], y0[0]),
                    (1.0 - y0[0] * y0[0] - y0[1] * y0[1]) / ell, y0[2]])
-    rhs, jac, shell = _polar_system(Lam, mu, sigma, ell)
+    rhs, jac, shell = _polar_system(Lam, mu, sigma, ell, xm, ym)
     events = [shell]
     if stiff:
         # explicit until the surface has run HUG_BUDGET * Lambda of arc length
@@ -269,9 +278,11 @@ def _shoot(Lam, mu, d, rtol, atol, stiff):
     y0 = np.array([x_m, y_m, 0.0])
     xe, ye, phi_e, a_e = _integrate_branch(Lam, mu, +1.0, y0, rtol, atol, stiff)
     xs, ys, phi_s, a_s = _integrate_branch(Lam, mu, -1.0, y0, rtol, atol, stiff)
-    green = a_e + a_s  # int_toe^shoulder (x dY - Y dx)/2
+    green = a_e + a_s  # int_toe^shoulder ((x - x_m) dY - (Y - y_m) dx)/2
     arc = (phi_e - phi_s) % _TWO_PI  # counter-clockwise from toe to shoulder
-    area = 0.5 * arc - green
+    # Green's theorem about (x_m, y_m): the shell arc toe -> shoulder contributes
+    # arc/2 - (x_m (y_e - y_s) - y_m (x_e - x_s))/2, the curve (reversed) -green
+    area = 0.5 * arc - 0.5 * (x_m * (ye - ys) - y_m * (xe - xs)) - green
     return dict(
         x_mid=x_m, y_mid=y_m,
         x_end=xe, y_end=ye,
@@ -314,47 +325,116 @@ def reference_surface(Lambda, mu, alpha, rtol=1e-12, atol=None, stiff=None):
         atol = rtol
     if stiff is None:
         stiff = Lambda < STIFF_LAMBDA
+    # stop once |fill - alpha| <= ftol, or the bracket on p is below xtol
+    # (the computed fill is only a piecewise smooth function of p: adaptive
+    # step selection makes it jump at the level of the integration error)
+    ftol = 1e-2 * rtol
+    xtol = max(1e-16, 1e-3 * rtol)
+    if rtol < COARSE_RTOL:
+        # cheap coarse solve first, then a few secant steps at full accuracy
+        coarse, slope = _solve_fill(Lambda, mu, alpha, COARSE_RTOL, COARSE_RTOL,
+                                    stiff, 0.1 * COARSE_RTOL, 1e-2 * COARSE_RTOL)
+        best = _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol,
+                           p_start=coarse["p"], slope=slope)[0]
+    else:
+        best = _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol)[0]
+    out = dict(best)
+    del out["p"]
+    return out
 
+
+class _Converged(Exception):
+    pass
+
+
+def _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol,
+                p_start=None, slope=None):
+    """Find the curve with fill = alpha.  Returns (best record, slope dF/dp)."""
     cache = {}
 
     def resid(p):
         r = cache.get(p)
         if r is None:
             r = _shoot(Lambda, mu, _chord_distance(p), rtol, atol, stiff)
+            r["p"] = p
             cache[p] = r
-        return r["fill"] - alpha
+        f = r["fill"] - alpha
+        if abs(f) <= ftol:
+            raise _Converged(p)
+        return f
 
-    # bracket search in the chord-fill variable p (fill(p) ~ p)
-    p0 = alpha
-    f0 = resid(p0)
-    if f0 == 0.0:
-        return dict(cache[p0])
-    step = -1.5 * f0
-    lo_p, hi_p = None, None
-    p_prev, f_prev = p0, f0
-    for _ in range(60):
-        p1 = p_prev + step
+    def result():
+        best = min(cache.values(), key=lambda r: abs(r["fill"] - alpha))
+        return best, _slope_estimate(cache, alpha)
+
+    def clamp(p, p_ref):
         # stay strictly inside (0, 1): approach the ends geometrically
-        if p1 <= 0.0:
-            p1 = 0.5 * p_prev
-        elif p1 >= 1.0:
-            p1 = 0.5 * (1.0 + p_prev)
-        f1 = resid(p1)
-        if f1 == 0.0:
-            return dict(cache[p1])
-        if (f1 > 0.0) != (f0 > 0.0):
-            lo_p, hi_p = (p1, p_prev) if p1 < p_prev else (p_prev, p1)
-            break
-        p_prev, f_prev = p1, f1
-        step *= 2.0
-    if lo_p is None:
-        raise RuntimeError("could not bracket the fill fraction")
-    p_star = brentq(resid, lo_p, hi_p, xtol=1e-16, rtol=8.9e-16, maxiter=200)
-    # return the best evaluated curve (brentq's root is one of them)
-    best = min(cache.values(), key=lambda r: abs(r["fill"] - alpha))
-    if p_star in cache and abs(cache[p_star]["fill"] - alpha) <= abs(best["fill"] - alpha):
-        best = cache[p_star]
-    return dict(best)
+        if p <= 0.0:
+            return 0.5 * p_ref
+        if p >= 1.0:
+            return 0.5 * (1.0 + p_ref)
+        return p
+
+    try:
+        if p_start is not None:
+            # secant iteration started from a (coarse) root estimate
+            p0, g = p_start, slope
+            f0 = resid(p0)
+            for _ in range(6):
+                if not (g > 0.0 and math.isfinite(g)):
+                    break
+                p1 = clamp(p0 - f0 / g, p0)
+                if abs(p1 - p0) < xtol:
+                    break
+                f1 = resid(p1)
+                if f1 == f0:
+                    break
+                g = (f1 - f0) / (p1 - p0)
+                p0, f0 = p1, f1
+        # bracket search in the chord-fill variable p (fill(p) ~ p, increasing)
+        pts = sorted((p, r["fill"] - alpha) for p, r in cache.items())
+        lo = max((pf for pf in pts if pf[1] < 0.0), default=None)
+        hi = min((pf for pf in pts if pf[1] > 0.0), default=None)
+        if lo is None and hi is None:
+            f = resid(alpha)
+            lo, hi = ((alpha, f), None) if f < 0.0 else (None, (alpha, f))
+        step = 1.5 * abs((lo or hi)[1])
+        for _ in range(80):
+            if lo is not None and hi is not None:
+                break
+            if lo is None:
+                p = clamp(hi[0] - step, hi[0])
+                f = resid(p)
+                lo, hi = ((p, f), hi) if f < 0.0 else (None, (p, f))
+            else:
+                p = clamp(lo[0] + step, lo[0])
+                f = resid(p)
+                lo, hi = (lo, (p, f)) if f > 0.0 else ((p, f), None)
+            step *= 2.0
+        else:
+            raise RuntimeError("could not bracket the fill fraction")
+        brentq(resid, lo[0], hi[0], xtol=xtol, rtol=8.9e-16, maxiter=200)
+    except _Converged:
+        pass
+    return result()
+
+
+def _slope_estimate(cache, alpha):
+    """Secant slope dF/dp from the evaluated points, preferring wide spacing
+    near the root (robust to integration noise)."""
+    pts = sorted((p, r["fill"] - alpha) for p, r in cache.items())
+    if len(pts) < 2:
+        return 1.0
+    best = None
+    for (p1, f1), (p2, f2) in zip(pts[:-1], pts[1:]):
+        if p2 - p1 <= 0.0:
+            continue
+        g = (f2 - f1) / (p2 - p1)
+        # prefer pairs close to the root but not too close together
+        score = abs(f1) + abs(f2) + 1e-6 / (p2 - p1) * 1e-6
+        if g > 0.0 and (best is None or score < best[0]):
+            best = (score, g)
+    return best[1] if best else 1.0
 
 
 def reference_features(R, L, Lambda, mu, alpha, rtol=1e-12):

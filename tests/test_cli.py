@@ -1,0 +1,63 @@
+"""`jaxdrum run`: the default Table I job, a sweep scene, and the files they write."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from jaxdrum.cli import main
+
+
+@pytest.fixture(scope="module")
+def table1_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "out"
+    assert main(["run", "--out", str(out), "-q"]) == 0
+    return out
+
+
+def test_default_run_writes_table1(table1_out):
+    res = json.loads((table1_out / "results.json").read_text())
+    assert res["scene"]["drum"]["radius"] == 0.238
+    assert res["scene"]["operation"]["critical_speed_fraction"] == 0.6
+    assert res["Lambda"] == pytest.approx(0.19315, rel=1e-4)
+    assert res["azimuthal"]["y_mid"] == pytest.approx(-0.01908, abs=5e-6)
+    assert res["azimuthal"]["y_end"] == pytest.approx(0.1672, abs=5e-5)
+    assert set(res["azimuthal"]) >= {"y_mid", "x_mid", "y_end", "x_end", "x_start", "y_start", "fill"}
+    assert set(res["axial"]) == {"V_disp", "y_center"}
+    assert set(res["chou_lee"]) == {"y_c", "alpha_z"}
+    assert res["status"] == "ok"
+    assert "sensitivities" not in res  # not asked for
+    for png in ("azimuthal.png", "axial.png"):
+        assert (table1_out / png).stat().st_size > 10_000
+    rows = list(csv.DictReader(open(table1_out / "results.csv")))
+    assert len(rows) == 1 and float(rows[0]["azimuthal.y_end"]) == pytest.approx(res["azimuthal"]["y_end"], rel=1e-15)
+
+
+def test_sweep_scene(tmp_path):
+    scene = tmp_path / "speeds.toml"
+    scene.write_text(
+        """
+[simulate]
+effects = ["azimuthal", "axial"]
+sensitivities = ["eta", "mu", "omega"]
+[sweep]
+mode = "grid"
+"operation.critical_speed_fraction" = [0.01, 0.4, 0.85]
+"operation.fill" = [0.2, 0.4]
+"""
+    )
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "-q"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["n_cases"] == 6
+    assert len(res["azimuthal"]["y_end"]) == 6 and "chou_lee" not in res
+    assert res["swept"]["operation.critical_speed_fraction"] == [0.01, 0.01, 0.4, 0.4, 0.85, 0.85]
+    vd = np.array(res["axial"]["V_disp"]).reshape(3, 2)
+    assert np.all(np.diff(vd, axis=0) > 0)  # V_disp grows with speed (paper, Figure 4)
+    assert vd[0, 0] < 0.01 and vd[1, 1] < 0.015  # 1 %: < 1 cm; 40 %: < 1.5 cm
+    assert set(res["sensitivities"]["V_disp"]) == {"eta", "mu", "omega"}
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 6
+    assert {"operation.critical_speed_fraction", "operation.fill", "sensitivities.V_disp.eta", "azimuthal.y_mid"} <= set(rows[0])
+    assert (out / "sweep.png").exists()
