@@ -25,7 +25,7 @@ Formulation used here
 * The surface is an integral curve of the unit direction field
   (cos theta(r), sin theta(r)), integrated in arc length s:
       dx/ds = cos theta,  dY/ds = sin theta,
-      dA/ds = (x sin theta - Y cos theta) / 2      (Green's theorem area).
+      dA/ds = ((x - x_m) sin theta - (Y - y_m) cos theta) / 2   (Green).
   Arc length makes nearly vertical surfaces (small Lambda) harmless.
 * d(r^2/2)/ds = x cos + Y sin vanishes at most once (its derivative is 1 there),
   so r has a single minimum on the curve: the inflection point, i.e. the point
@@ -36,19 +36,30 @@ Formulation used here
   integrated forward (to the shoulder) and backward (to the toe) until r = 1
   (terminal events).  Integrating outward from the inflection point is the
   numerically stable direction.
-* Bed area = (arc angle from toe counter-clockwise to shoulder)/2 - (Green
-  integral along the curve from toe to shoulder); fill = area / pi.
+* Bed area by Green's theorem about the inflection point (x_m, y_m):
+  area = arc/2 - (x_m (Y_e - Y_s) - y_m (x_e - x_s))/2 - A_toe->shoulder, with
+  arc the angle from the toe counter-clockwise to the shoulder and
+  A' = ((x - x_m) sin theta - (Y - y_m) cos theta)/2 carried as an extra ODE
+  state; fill = area / pi.
 * The fill fraction is a monotone function of d (integral curves do not
   cross).  The shooting variable is p = "fill of the straight chord at distance
   d" (exact in both limits Lambda -> 0 and Lambda -> infinity, so fill(p) ~ p),
-  and brentq solves fill(p) = alpha.
-* Integrator: DOP853 (explicit, rtol = rtol, atol = rtol).  For small Lambda the
-  surface may hug the shell inside the O(Lambda) boundary layer (when the
-  vertical middle part meets the shell outside the arc where an exit with slope
-  mu is possible); that slow manifold is attracting with rate ~ 2/Lambda, i.e.
-  stiff, so for Lambda < STIFF_LAMBDA the implicit Radau method (analytic
-  Jacobian) is used, with the terminal point re-integrated to a step end and
-  Newton-corrected onto the shell (Radau's dense output is of lower order).
+  and brentq solves fill(p) = alpha (for rtol < COARSE_RTOL a cheap solve at
+  COARSE_RTOL comes first and is polished by 2-3 secant steps at full rtol).
+* Integration, per branch (atol = rtol unless given):
+  - interior, r^2 < max(1 - C_SWITCH * Lambda, 1/4): Cartesian (x, Y, A), DOP853;
+  - near the shell: polar state (phi, w, A) with w = (1 - r^2)/min(Lambda, 1),
+    terminal event w = 0 (the shell), DOP853.  The exit point is then a
+    well-conditioned zero of a state variable even where the surface meets the
+    shell at a grazing angle.
+  - For small Lambda (< STIFF_LAMBDA) the surface may hug the shell inside the
+    O(Lambda) boundary layer (when its nearly vertical middle part meets the
+    shell outside the arc where an exit with slope mu is possible, e.g. mu = 0
+    and alpha < 1/2 at the toe).  That slow manifold is attracting with rate
+    ~2/Lambda, i.e. stiff: once the explicit solver has spent HUG_BUDGET*Lambda
+    of arc length in the layer it hands over to the implicit STIFF_METHOD (BDF
+    with analytic Jacobian; "Radau" and "LSODA" are also supported and agree to
+    ~1e-14 on the test set).
 
 Units: everything returned by ``reference_surface`` is dimensionless (R = 1);
 ``reference_features`` returns metres.
@@ -67,10 +78,10 @@ __all__ = [
     "STIFF_LAMBDA",
 ]
 
-#: below this Lambda the (stiff) Radau integrator is used instead of DOP853
+#: below this Lambda shell hugging is integrated with the implicit STIFF_METHOD
 STIFF_LAMBDA = 3e-3
 
-#: in "hybrid" mode Radau takes over where c = (1 - r^2)/Lambda < C_SWITCH
+#: the polar (near-shell) formulation is used where c = (1 - r^2)/Lambda < C_SWITCH
 C_SWITCH = 10.0
 
 #: arc length (in units of Lambda) the explicit solver may spend in the layer
@@ -188,7 +199,8 @@ def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
 
     Phase 1 (Cartesian, DOP853) runs until r^2 = q_sw, the edge of the
     boundary layer c = (1 - r^2)/Lambda = C_SWITCH (but at least r^2 >= 1/4);
-    phase 2 (polar, Radau if stiff else DOP853) runs to the shell.
+    phase 2 (polar, DOP853, handing over to STIFF_METHOD if the surface hugs
+    the shell and ``stiff``) runs to the shell.
     Returns (x_exit, Y_exit, phi_exit, A), A = int ((x-x0) dY - (Y-y0) dx)/2.
     """
     ell = min(Lam, 1.0)
@@ -299,9 +311,10 @@ def reference_surface(Lambda, mu, alpha, rtol=1e-12, atol=None, stiff=None):
     Lambda : float > 0
     mu : float, 0 <= mu < sqrt(3)
     alpha : float, 0 < alpha < 1 (fill fraction = bed area / (pi R^2))
-    rtol : integrator relative tolerance (atol defaults to rtol)
-    method : None (auto: DOP853, or Radau for Lambda < STIFF_LAMBDA) or an
-        explicit solve_ivp method name.
+    rtol : integrator relative tolerance, >= ~2.3e-14 (atol defaults to rtol);
+        the fill is matched to 1e-2 * rtol (or to the integration noise)
+    stiff : None (auto: Lambda < STIFF_LAMBDA) or bool; whether shell hugging
+        may be handed over to the implicit STIFF_METHOD.
 
     Returns
     -------
@@ -365,7 +378,7 @@ def _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol,
 
     def result():
         best = min(cache.values(), key=lambda r: abs(r["fill"] - alpha))
-        return best, _slope_estimate(cache, alpha)
+        return best, _slope_estimate(cache, alpha, 10.0 * rtol)
 
     def clamp(p, p_ref):
         # stay strictly inside (0, 1): approach the ends geometrically
@@ -419,9 +432,10 @@ def _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol,
     return result()
 
 
-def _slope_estimate(cache, alpha):
-    """Secant slope dF/dp from the evaluated points, preferring wide spacing
-    near the root (robust to integration noise)."""
+def _slope_estimate(cache, alpha, noise):
+    """Secant slope dF/dp from the evaluated points: the adjacent pair that
+    minimises (noise / spacing + distance from the root) in relative slope
+    error, F being known only to about `noise`."""
     pts = sorted((p, r["fill"] - alpha) for p, r in cache.items())
     if len(pts) < 2:
         return 1.0
@@ -430,8 +444,7 @@ def _slope_estimate(cache, alpha):
         if p2 - p1 <= 0.0:
             continue
         g = (f2 - f1) / (p2 - p1)
-        # prefer pairs close to the root but not too close together
-        score = abs(f1) + abs(f2) + 1e-6 / (p2 - p1) * 1e-6
+        score = abs(f1) + abs(f2) + noise / (p2 - p1)
         if g > 0.0 and (best is None or score < best[0]):
             best = (score, g)
     return best[1] if best else 1.0

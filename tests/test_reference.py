@@ -1,0 +1,59 @@
+"""The JAX solve against the independent SciPy reference (tests/reference.py, solve_ivp + brentq,
+sharing no code with jaxdrum) over the core operating range at the default settings."""
+
+import itertools
+
+import jax
+import numpy as np
+import pytest
+
+import jaxdrum
+from reference import reference_features, reference_surface
+
+R, L = 0.238, 0.476
+SPEEDS = (0.01, 0.2, 0.4, 0.6, 0.85)  # fraction of critical
+FILLS = (0.1, 0.25, 0.4, 0.6, 0.8)
+FRICTIONS = (0.05, 0.4, 0.9)
+CASES = list(itertools.product(SPEEDS, FILLS, FRICTIONS))
+
+
+@pytest.fixture(scope="module")
+def grid():
+    frac, fill, mu = (np.array(c, float) for c in zip(*CASES))
+    base = jaxdrum.Inputs()
+    n = len(CASES)
+    x = jaxdrum.Inputs(**{f: np.full(n, float(getattr(base, f))) for f in jaxdrum.INPUT_FIELDS}).replace(
+        speed=frac * np.sqrt(9.81 / R), fill=fill, friction=mu
+    )
+    out = jax.device_get(jaxdrum.compiled_simulator(effects=("azimuthal", "axial"), batched=True)(x))
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(grid):
+    return [reference_features(R, L, lam, mu, fill, rtol=1e-12) for lam, (_, fill, mu) in zip(grid["Lambda"], CASES)]
+
+
+def test_reference_reproduces_table1():
+    r = reference_surface(0.1931519207607966, 0.4, 0.4)
+    assert r["y_mid"] * R * 100 == pytest.approx(-1.908, abs=5e-4)
+    assert r["y_end"] * R * 100 == pytest.approx(16.72, abs=5e-3)
+
+
+@pytest.mark.parametrize("key", ["y_mid", "y_end", "x_mid", "x_end", "x_start", "y_start"])
+def test_features_agree_to_1e8_R(grid, reference, key):
+    ours = grid["azimuthal"][key]
+    ref = np.array([r[key] for r in reference])
+    err = np.abs(ours - ref) / R
+    assert np.all(grid["status"] == 0)
+    assert err.max() < 1e-8, f"worst {err.max():.2e} R at case {CASES[int(err.argmax())]}"
+
+
+def test_V_disp_agrees_to_1e8_R(grid, reference):
+    err = np.abs(grid["axial"]["V_disp"] - np.array([r["V_disp"] for r in reference])) / R
+    assert err.max() < 1e-8, f"worst {err.max():.2e} R"
+
+
+def test_fill_constraint_residual(grid):
+    fills = np.array([c[1] for c in CASES])
+    assert np.abs(grid["azimuthal"]["fill"] - fills).max() < 1e-12
