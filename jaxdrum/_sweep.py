@@ -12,15 +12,16 @@ from ._params import INPUT_FIELDS, Inputs
 def run_batched(fn, inputs: Inputs, chunk_size: int = 1024, progress: bool | None = None):
     """Evaluate the vmapped, jitted ``fn`` over the (N,) arrays of ``inputs`` in chunks.
 
-    The last chunk is padded by repeating the first case, so every call has the same shape and
-    ``fn`` is traced once. Memory stays bounded by ``chunk_size`` cases. Returns the output
+    Chunks hold ``min(chunk_size, next power of two >= N)`` cases and the last one is padded by
+    repeating the first case, so every call has the same shape and ``fn`` is traced once. Memory stays bounded by ``chunk_size`` cases. Returns the output
     pytree with NumPy leaves of leading dimension N. Lanes do not interact: a failing case
     reports its own status and leaves the others unchanged.
     """
     arrays = {f: np.atleast_1d(np.asarray(getattr(inputs, f), np.float64)) for f in INPUT_FIELDS}
     n = max(a.shape[0] for a in arrays.values())
     arrays = {f: np.broadcast_to(a, (n,)) for f, a in arrays.items()}
-    chunk = max(1, min(chunk_size, n))
+    # pad to a power of two below chunk_size: sweeps of nearby sizes share one compiled program
+    chunk = max(1, min(chunk_size, 1 << (n - 1).bit_length()))
     n_chunks = -(-n // chunk)
     show = progress if progress is not None else n_chunks > 4
     iterator = range(n_chunks)
