@@ -24,6 +24,11 @@ from ._scene import ACCURACY, Scene, load_scene, parse_scene, resolved_scene
 from ._sweep import run_batched
 from ._run import Results, run_scene
 from ._output import results_dict, write_results
+from ._netcdf import sweep_dataset, write_netcdf
+from ._sobol import (
+    SobolOptions, SobolResult, ishigami_indices, ishigami_model, load_sensitivity_scene, plot_sobol, scene_model,
+    sensitivity_study, sobol_indices, write_sobol,
+)
 
 __version__ = "0.1.0"
 
@@ -46,4 +51,6 @@ __all__ = [
     "fit_chou_lee", "froude", "plot_axial", "plot_azimuthal", "plot_sweep", "scene_figures", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
     "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve",
     "surface_slope", "validate_inputs", "write_results",
+    "SobolOptions", "SobolResult", "ishigami_indices", "ishigami_model", "load_sensitivity_scene", "plot_sobol",
+    "scene_model", "sensitivity_study", "sobol_indices", "sweep_dataset", "write_netcdf", "write_sobol",
 ]

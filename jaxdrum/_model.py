@@ -13,6 +13,7 @@ import jax.numpy as jnp
 from ._axial import V_disp, axial_profile, fit_chou_lee
 from ._params import Inputs, Lambda, canonical_input, froude
 from ._surface import AzimuthalSurface, SolverSettings, solve_surface
+from ._validate import inputs_in_range
 
 EFFECTS = ("azimuthal", "axial", "chou_lee")
 SENSITIVITY_OUTPUTS = ("y_mid", "y_end", "V_disp", "alpha_z")
@@ -41,7 +42,10 @@ def normalise_effects(effects: Iterable[str]) -> tuple[str, ...]:
 def azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings()) -> AzimuthalSurface:
     """The cross-sectional free surface of ``inputs`` in metres (origin on the drum axis)."""
     TRACE_COUNTS["azimuthal"] += 1
-    return solve_surface(Lambda(inputs), inputs.friction, inputs.fill, settings).scaled(inputs.radius)
+    # out-of-range physical inputs (R <= 0, speed at or above critical, ...): NaN Lambda, so the
+    # lane reports status invalid_input with NaN features instead of a plausible wrong answer
+    lam = jnp.where(inputs_in_range(inputs), Lambda(inputs), jnp.nan)
+    return solve_surface(lam, inputs.friction, inputs.fill, settings).scaled(inputs.radius)
 
 
 def _axial_group(inputs: Inputs, surf: AzimuthalSurface) -> dict:

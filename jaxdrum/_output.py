@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._params import WARNINGS
 from ._run import Results
 from ._scene import resolved_scene
 
@@ -43,6 +44,9 @@ def results_dict(results: Results) -> dict:
         top[key] = nested.pop(key)
     top["status"] = _jsonable(results.status, single)
     top["regime"] = _jsonable(results.regime, single)
+    warnings = [list(w) for w in results.warnings]
+    top["warnings"] = (warnings[0] if warnings else []) if single else warnings
+    top["warning_text"] = {c: WARNINGS[c] for c in WARNINGS if any(c in w for w in warnings)}
     if results.scene.sweep:
         top["swept"] = {k: v.tolist() for k, v in results.varying.items()}
     top.update(nested)
@@ -51,8 +55,9 @@ def results_dict(results: Results) -> dict:
 
 def write_csv(results: Results, path: Path) -> None:
     """One row per case: the inputs that vary, then every output by its dotted path."""
-    cols = list(results.varying) + ["status", "regime"] + list(results.outputs)
-    data = [results.varying[c] for c in results.varying] + [results.status, results.regime] + list(results.outputs.values())
+    cols = list(results.varying) + ["status", "regime", "warnings"] + list(results.outputs)
+    warnings = np.array([";".join(w) for w in results.warnings] if results.warnings else [""] * results.n_cases, dtype=object)
+    data = [results.varying[c] for c in results.varying] + [results.status, results.regime, warnings] + list(results.outputs.values())
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -77,11 +82,15 @@ def atomic_output_dir(out_dir: str | os.PathLike):
 
 
 def write_results(results: Results, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
-    """Write results.json, results.csv and (optionally) PNG figures into ``out_dir``."""
+    """Write results.json, results.csv, results.nc (sweeps only) and (optionally) PNG figures into ``out_dir``."""
     with atomic_output_dir(out_dir) as tmp:
         with open(tmp / "results.json", "w") as fh:
             json.dump(results_dict(results), fh, indent=2)
         write_csv(results, tmp / "results.csv")
+        if results.scene.sweep:
+            from ._netcdf import write_netcdf
+
+            write_netcdf(results, tmp / "results.nc")
         if figures:
             from ._plots import scene_figures
 

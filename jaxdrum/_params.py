@@ -111,13 +111,132 @@ def Lambda(inputs: Inputs):
     return 2.0 * P0**3 / (3.0 * inputs.granular_viscosity * inputs.speed * rho_b**2 * g**2 * inputs.radius**2)
 
 
-# Froude-number regimes (after Mellmann 2001; approximate boundaries, placed so that the paper's
-# 1 %, 40 % and 85 % of critical are rolling, cascading and cataracting as it says).
+# ---------------------------------------------------------------------------------- regimes
+#: Forms of transverse bed motion, in order of rising Froude number Fr = omega^2 R / g.
 REGIMES = ("slumping", "rolling", "cascading", "cataracting", "centrifuging")
-REGIME_BOUNDS = (5e-5, 1e-2, 0.5, 1.0)  # Fr boundaries between consecutive regimes (approximate)
+#: Fr boundaries between consecutive ``REGIMES`` (dimensionless; approximate, see ``regime``).
+REGIME_BOUNDS = (5e-5, 1e-2, 0.5, 1.0)
 
 
 def regime(fr) -> np.ndarray:
-    """Regime name(s) for Froude number(s) ``fr`` (dimensionless), by ``REGIME_BOUNDS``."""
-    idx = np.searchsorted(np.asarray(REGIME_BOUNDS), np.asarray(fr, float), side="right")
-    return np.asarray(REGIMES, dtype=object)[idx]
+    """Regime name(s) for Froude number(s) ``fr`` = omega^2 R / g (dimensionless).
+
+    Source: Mellmann (2001), Powder Technol. 118, 251-270, Table 1, gives overlapping Froude
+    ranges, because the transitions also depend on the fill degree and on wall friction:
+    slumping 1e-5 < Fr < 1e-3, rolling 1e-4 < Fr < 1e-2, cascading 1e-3 < Fr < 1e-1,
+    cataracting 0.1 < Fr < 1, centrifuging Fr >= 1. One cut point per transition is therefore a
+    choice. ``REGIME_BOUNDS`` places them so that the paper's own labels hold: 1 % of critical
+    (Fr = 1e-4) is rolling, 40 % (Fr = 0.16) cascading and 85 % (Fr = 0.72) cataracting, as the
+    paper (and tumbling-mill practice) calls them. So the cascading/cataracting cut, 0.5, lies
+    well above Mellmann's 0.1; the rolling/cascading cut, 1e-2, is the top of his rolling range;
+    the slumping/rolling cut, 5e-5, lies below his rolling range. Only the centrifuging bound
+    (Fr = 1, centripetal acceleration equal to gravity at the wall) is exact. Non-finite or
+    negative Fr gives ``"undefined"``.
+    """
+    fr = np.asarray(fr, float)
+    idx = np.searchsorted(np.asarray(REGIME_BOUNDS), np.nan_to_num(fr, nan=-1.0), side="right")
+    names = np.asarray(REGIMES, dtype=object)[np.minimum(idx, len(REGIMES) - 1)]
+    return np.where(np.isfinite(fr) & (fr >= 0), names, "undefined").astype(object)
+
+
+# ------------------------------------------------------------------------- validity warnings
+#: Thresholds of the validity warnings (dimensionless); chosen here, see ``WARNINGS``.
+THIN_LAYER_RATIO = 0.1      # flowing-layer depth h0 / (bed depth or free-surface half-length)
+STEEP_ANGLE_DEG = 80.0      # surface inclination at the inflection point (degrees)
+MIN_DRUM_PARTICLES = 30.0   # drum diameter 2R / particle diameter d
+
+#: What each validity warning means, its criterion and its basis. Codes appear in results.
+WARNINGS = {
+    "slumping": (
+        f"Fr < {REGIME_BOUNDS[0]:g} (slumping): the bed moves in intermittent avalanches, not a steady "
+        "flowing layer (Rajchenbach 1990; Mellmann 2001), and Eq. [3] describes a steady layer"
+    ),
+    "cataracting": (
+        f"Fr >= {REGIME_BOUNDS[2]:g} (cataracting): particles leave the surface at the shoulder and fly "
+        "(Mellmann 2001); Eq. [3] describes only a surface-bound layer, not the cataract"
+    ),
+    "centrifuging": "Fr >= 1 (centrifuging): the charge rides the shell; the model does not apply",
+    "thin_bed": (
+        f"thin bed: flowing-layer depth h0 above {THIN_LAYER_RATIO:g} x the bed depth under the middle of "
+        "the surface, so the layer is not thin against the rigidly rotating bed that Eq. [3]'s flux "
+        "balance assumes (ratio chosen here, a heuristic)"
+    ),
+    "full_bed": (
+        f"full bed: flowing-layer depth h0 above {THIN_LAYER_RATIO:g} x the half-length of the free "
+        "surface, so the layer is not thin against its own length and the turning zones at the shell "
+        "dominate (ratio chosen here, a heuristic)"
+    ),
+    "steep_surface": (
+        f"steep surface: inclination at the inflection point above {STEEP_ANGLE_DEG:g} degrees (small Lambda); "
+        "steady dense flows on inclines exist only a few degrees above the angle of repose "
+        "(Pouliquen 1999; GDR MiDi 2004), while Eq. [3]'s rheology tau = mu sigma + eta gamma_dot admits "
+        "a steady layer on any slope (threshold chosen here, a heuristic)"
+    ),
+    "coarse_particles": (
+        f"coarse particles: drum diameter below {MIN_DRUM_PARTICLES:g} particle diameters, too few for a "
+        "continuum flowing layer (threshold chosen here, a heuristic)"
+    ),
+}
+
+
+def _chord_distance_np(alpha: np.ndarray) -> np.ndarray:
+    """Signed distance from the axis (units of R) of the straight chord cutting off fill alpha (bisection)."""
+    alpha = np.asarray(alpha, float)
+    lo, hi = np.full_like(alpha, -1.0), np.full_like(alpha, 1.0)
+    for _ in range(60):
+        d = 0.5 * (lo + hi)
+        above = (np.arccos(-d) + d * np.sqrt(1.0 - d * d)) / np.pi > alpha
+        hi, lo = np.where(above, d, hi), np.where(above, lo, d)
+    return 0.5 * (lo + hi)
+
+
+def validity_warnings(inputs: Inputs) -> list[tuple[str, ...]]:
+    """Where the Zik surface model is outside its range of validity, per case (NumPy, eager).
+
+    Args:
+        inputs: ``Inputs`` with scalar or (N,) fields (SI units), already validated.
+
+    Returns:
+        One tuple of warning codes (keys of ``WARNINGS``) per case, empty where none applies.
+
+    Criteria (h0 = layer_depth x particle_diameter, d_c the signed distance from the axis of the
+    straight chord that cuts off the fill fraction, a flat-surface estimate of the geometry):
+
+    - ``slumping``: Fr < ``REGIME_BOUNDS[0]``; ``cataracting``: ``REGIME_BOUNDS[2]`` <= Fr < 1;
+      ``centrifuging``: Fr >= 1 (see ``regime`` for the bounds and their source, Mellmann 2001).
+    - ``thin_bed``: fill < 1/2 and h0 > ``THIN_LAYER_RATIO`` x R (1 + d_c), the bed depth under
+      the chord's middle. ``full_bed``: fill > 1/2 and h0 > ``THIN_LAYER_RATIO`` x R sqrt(1 - d_c^2),
+      the chord's half-length. Both test the thin-layer assumption of the flux balance behind
+      Eq. [3]; the ratio is a heuristic chosen here, not taken from the literature.
+    - ``steep_surface``: the slope of Eq. [3] at the chord's middle, (s - mu)(1 + s^2) =
+      (1 - d_c^2) / Lambda, is steeper than ``STEEP_ANGLE_DEG``. Dense granular flows are steady
+      only in a narrow band of inclinations above repose (Pouliquen 1999, Phys. Fluids 11, 542;
+      GDR MiDi 2004, Eur. Phys. J. E 14, 341); the model's rheology has no such limit. The
+      threshold is a heuristic chosen here; the paper's own cases (Lambda >= 0.14) stay below it.
+      Large Lambda (a flat surface at the repose slope) is what the rolling regime looks like and
+      is not flagged: the low-speed breakdown is intermittent avalanching, flagged by ``slumping``.
+    - ``coarse_particles``: 2R / d < ``MIN_DRUM_PARTICLES`` (a heuristic chosen here).
+    """
+    from ._slope import slope_from_rhs
+
+    a = {f: np.atleast_1d(np.asarray(getattr(inputs, f), float)) for f in INPUT_FIELDS}
+    n = max(v.shape[0] for v in a.values())
+    a = {f: np.broadcast_to(v, (n,)) for f, v in a.items()}
+    x = Inputs(**a)
+    with np.errstate(all="ignore"):
+        fr = np.asarray(froude(x))
+        lam = np.asarray(Lambda(x))
+        h0 = a["layer_depth"] * a["particle_diameter"]
+        R, alpha = a["radius"], a["fill"]
+        d_c = _chord_distance_np(np.clip(alpha, 0.0, 1.0))
+        s_mid = np.asarray(slope_from_rhs((1.0 - d_c**2) / lam, a["friction"]))
+        flags = {
+            "slumping": fr < REGIME_BOUNDS[0],
+            "cataracting": (fr >= REGIME_BOUNDS[2]) & (fr < 1.0),
+            "centrifuging": fr >= 1.0,
+            "thin_bed": (alpha < 0.5) & (h0 > THIN_LAYER_RATIO * R * (1.0 + d_c)),
+            "full_bed": (alpha > 0.5) & (h0 > THIN_LAYER_RATIO * R * np.sqrt(np.clip(1.0 - d_c**2, 0.0, None))),
+            "steep_surface": np.degrees(np.arctan(s_mid)) > STEEP_ANGLE_DEG,
+            "coarse_particles": 2.0 * R < MIN_DRUM_PARTICLES * a["particle_diameter"],
+        }
+    return [tuple(code for code, flag in flags.items() if flag[i]) for i in range(n)]

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from ._model import compiled_simulator
-from ._params import regime
+from ._params import regime, validity_warnings
 from ._scene import Scene, load_scene
 from ._surface import STATUS_NAMES
 from ._sweep import run_batched
@@ -24,6 +24,7 @@ class Results:
         varying: swept scene key -> (N,) input values.
         status: (N,) solver status names (``ok``, ``not_converged``, ...).
         regime: (N,) Froude regime names.
+        warnings: per case, a tuple of validity-warning codes (``jaxdrum._params.WARNINGS``).
     """
 
     scene: Scene
@@ -31,6 +32,7 @@ class Results:
     varying: dict[str, np.ndarray]
     status: np.ndarray
     regime: np.ndarray
+    warnings: list = dataclasses.field(default_factory=list)
 
     @property
     def n_cases(self) -> int:
@@ -60,9 +62,8 @@ def run_scene(scene: Scene | str | None = None, progress: bool | None = None) ->
     raw = run_batched(fn, inputs, scene.chunk_size, progress)
     status_codes = raw.pop("status").astype(int)
     flat = _flatten(raw)
-    flat["azimuthal.newton_steps"] = flat.get("azimuthal.newton_steps", np.zeros(0)).astype(int) if "azimuthal.newton_steps" in flat else None
-    flat = {k: v for k, v in flat.items() if v is not None}
     status = np.array([STATUS_NAMES.get(int(s), "unknown") for s in status_codes], dtype=object)
     return Results(
         scene=scene, outputs=flat, varying=scene.swept_values(), status=status, regime=regime(flat["froude"]),
+        warnings=validity_warnings(inputs),
     )

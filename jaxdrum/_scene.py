@@ -1,31 +1,39 @@
 """Scenes: TOML files that describe one drum, a sweep of drums, and what to simulate.
 
 Every table and key is optional; missing values are Table I of the paper. Parsing and validation
-happen in plain Python before anything is traced, and every error is one line naming the key.
+happen in plain Python before anything is traced or compiled, and every error is one
+``InputError`` line naming the key, the value and what is valid:
+
+- unknown tables and keys get the closest valid name (``[operaton]`` -> ``operation``,
+  ``material.mu`` -> ``friction``) or the table a key belongs in (``drum.fill`` -> ``[operation]``);
+- values must be numbers (not strings, booleans, lists or tables; a list belongs in ``[sweep]``);
+- every value, base or swept, is range-checked (``jaxdrum._validate.RANGES``), and so is every
+  case of a sweep (the speed must stay below critical for every swept radius);
+- exactly one of ``operation.speed`` (rad/s) and ``operation.critical_speed_fraction`` (-) may be
+  given, in the base tables and the sweep together; a swept key may not also be given a base value.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import itertools
 import math
 import os
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
-from ._errors import InputError
+from ._errors import InputError, did_you_mean
 from ._model import EFFECTS, normalise_effects
-from ._params import GRAVITY, INPUT_FIELDS, Inputs, canonical_input
+from ._params import ALIASES, INPUT_FIELDS, Inputs, canonical_input
 from ._surface import SolverSettings, _SOLVERS
-from ._validate import SCENE_KEY, check_value, validate_inputs
+from ._validate import SCENE_KEY, Range, check_cases, check_value, number, out_of_range, show
 
 _DEFAULTS = Inputs()
 
-#: Scalar scene keys (table -> key -> input field); `critical_speed_fraction` is special.
+#: Scalar scene keys (table -> key -> input field); ``operation.critical_speed_fraction`` has no
+#: field of its own: it sets ``speed`` = fraction * sqrt(g / R).
 INPUT_KEYS: dict[str, dict[str, str]] = {
     "drum": {"radius": "radius", "length": "length"},
     "material": {
@@ -39,6 +47,13 @@ INPUT_KEYS: dict[str, dict[str, str]] = {
 SIMULATE_KEYS = ("effects", "sensitivities", "accuracy", "solver", "n_steps", "rtol", "axial_points", "chunk_size")
 SWEEPABLE = tuple(f"{t}.{k}" for t, keys in INPUT_KEYS.items() for k in keys)
 DEFAULT_CRITICAL_FRACTION = 0.6
+SPEED_KEYS = ("operation.speed", "operation.critical_speed_fraction")
+#: Largest number of cases a scene may describe (a grid sweep multiplies its list lengths).
+MAX_CASES = 10_000_000
+
+_FRACTION = Range(0.0, 1.0, why="at or above 1 the charge centrifuges and the model does not apply")
+#: table of each scene key, to point a misplaced key to its table
+_TABLE_OF = {k: t for t, keys in INPUT_KEYS.items() for k in keys}
 
 #: Accuracy presets of ``[simulate] accuracy`` (see benchmarks/results for the measurements).
 ACCURACY = {
@@ -48,19 +63,37 @@ ACCURACY = {
 }
 
 
-def _suggest(name: str, options) -> str:
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+def _unknown_key(table: str, key: str, options) -> InputError:
+    where = f"{table}.{key}" if table else key
+    if key in _TABLE_OF and _TABLE_OF[key] != table:
+        hint = f"; {key} belongs in [{_TABLE_OF[key]}] ({_TABLE_OF[key]}.{key})"
+    elif ALIASES.get(key) in _TABLE_OF and _TABLE_OF[ALIASES[key]] != table:
+        full = ALIASES[key]
+        hint = f" (did you mean {full!r}?); {full} belongs in [{_TABLE_OF[full]}]"
+    else:
+        hint = did_you_mean(key, options, ALIASES)
+    return InputError(f"{where}: unknown key{hint}; valid keys{f' of [{table}]' if table else ''}: {', '.join(options)}")
 
 
-def _unknown(where: str, key: str, options) -> InputError:
-    return InputError(f"{where}{key}: unknown key{_suggest(key, options)}; valid keys: {', '.join(options)}")
+def _scalar(key: str, value) -> float:
+    """A scene value that must be one number."""
+    if isinstance(value, list):
+        raise InputError(
+            f"{key} = {show(value)}: must be a number, got a list; to vary it, list its values in [sweep] "
+            f"as \"{key}\" = [...]"
+        )
+    return number(key, value)
 
 
-def _number(key: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{key} = {value!r}: must be a number, got {type(value).__name__}")
-    return float(value)
+def _check_key(key: str, value, label: str | None = None) -> None:
+    """Range-check the value of a scene key (``table.key``)."""
+    label = label or key
+    if key == "operation.critical_speed_fraction":
+        if not (math.isfinite(value) and _FRACTION.contains(value)):
+            raise out_of_range(label, value, _FRACTION)
+    else:
+        table, name = key.split(".")
+        check_value(INPUT_KEYS[table][name], value, label)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,142 +148,183 @@ class Scene:
         keys = list(self.sweep)
         if self.sweep_mode == "zip":
             return {k: np.asarray(self.sweep[k], float) for k in keys}
-        combos = np.array(list(itertools.product(*[self.sweep[k] for k in keys])), float)
-        return {k: combos[:, i] for i, k in enumerate(keys)}
+        grids = np.meshgrid(*[np.asarray(self.sweep[k], float) for k in keys], indexing="ij")
+        return {k: g.reshape(-1) for k, g in zip(keys, grids)}
 
     def case_values(self) -> dict[str, np.ndarray]:
-        """Every scene key's value per case, ``"table.key" -> (N,)``."""
+        """Every scene key's value per case, ``"table.key" -> (N,)`` (the swept speed key replaces the base one)."""
         n = self.n_cases
+        swept = self.swept_values()
         per_case = {k: np.full(n, v, float) for k, v in self.values.items()}
-        for k, v in self.swept_values().items():
-            if k in ("operation.speed", "operation.critical_speed_fraction"):
-                per_case.pop("operation.speed", None)
-                per_case.pop("operation.critical_speed_fraction", None)
-            per_case[k] = v
+        if any(k in swept for k in SPEED_KEYS):
+            for k in SPEED_KEYS:
+                per_case.pop(k, None)
+        per_case.update(swept)
         return per_case
 
+    def describe_case(self, i: int) -> str:
+        """``"sweep case i (key = value, ...)"``: the swept values of case i, for messages."""
+        values = ", ".join(f"{k} = {show(float(v[i]))}" for k, v in self.swept_values().items())
+        return f"sweep case {i} ({values})"
+
     def inputs(self) -> Inputs:
-        """The cases as one ``Inputs`` of float64 arrays of shape (N,), validated."""
+        """The cases as one ``Inputs`` of float64 arrays of shape (N,), validated (``InputError``)."""
         per_case = self.case_values()
-        fields = {}
+        n = self.n_cases
+        fields = {f: np.full(n, getattr(_DEFAULTS, f), float) for f in INPUT_FIELDS}
         for key, arr in per_case.items():
             table, name = key.split(".")
             if name != "critical_speed_fraction":
                 fields[INPUT_KEYS[table][name]] = arr
-        n = self.n_cases
-        for f in INPUT_FIELDS:
-            if f not in fields and f != "speed":
-                fields[f] = np.full(n, getattr(_DEFAULTS, f), float)
         if "operation.critical_speed_fraction" in per_case:
             frac = per_case["operation.critical_speed_fraction"]
             fields["speed"] = frac * np.sqrt(fields["gravity"] / fields["radius"])
-        validate_inputs(fields, index=None if n == 1 else None)
+        if self.sweep:
+            check_cases(fields, SCENE_KEY, self.describe_case)
+        else:
+            check_cases({f: a[0] for f, a in fields.items()}, SCENE_KEY)
         return Inputs(**{f: np.asarray(fields[f], np.float64) for f in INPUT_FIELDS})
 
 
-def _parse_simulate(table: dict, where: str = "simulate.") -> dict:
+# ---------------------------------------------------------------------- [simulate]
+def _choice(key: str, value, options) -> str:
+    if not isinstance(value, str) or value not in options:
+        hint = did_you_mean(value, options) if isinstance(value, str) else ""
+        raise InputError(f"{key} = {show(value)}: must be one of {', '.join(map(str, options))}{hint}")
+    return value
+
+
+def _integer(key: str, value, lo: int, hi: int, extra: str = "") -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not (lo <= value <= hi):
+        raise InputError(f"{key} = {show(value)}: must be an integer in [{lo}, {hi}]{extra}")
+    return value
+
+
+def _names(key: str, value, options_text: str) -> list[str]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise InputError(f"{key} = {show(value)}: must be a non-empty list of names from {options_text}")
+    return value
+
+
+def _parse_simulate(table: Mapping) -> dict:
     out: dict[str, Any] = {}
-    for key, value in table.items():
+    for key in table:
         if key not in SIMULATE_KEYS:
-            raise _unknown(where, key, SIMULATE_KEYS)
+            raise _unknown_key("simulate", key, SIMULATE_KEYS)
     if "effects" in table:
-        eff = table["effects"]
-        if isinstance(eff, str):
-            eff = [eff]
-        if not isinstance(eff, list) or not all(isinstance(e, str) for e in eff):
-            raise InputError(f"simulate.effects = {eff!r}: must be a list of names from {', '.join(EFFECTS)}")
+        effects = _names("simulate.effects", table["effects"], ", ".join(EFFECTS))
         try:
-            out["effects"] = normalise_effects(eff)
+            out["effects"] = normalise_effects(effects)
         except ValueError as err:
             raise InputError(str(err)) from None
     if "sensitivities" in table:
         sens = table["sensitivities"]
-        if sens == "all":
-            sens = [f for f in INPUT_FIELDS]
-        if isinstance(sens, str) or not isinstance(sens, list) or not all(isinstance(s, str) for s in sens):
-            raise InputError(f"simulate.sensitivities = {sens!r}: must be \"all\" or a list of input names (e.g. [\"eta\", \"mu\", \"omega\"])")
+        sens = list(INPUT_FIELDS) if sens == "all" else _names(
+            "simulate.sensitivities", sens, '"all" or input names (e.g. ["eta", "mu", "omega"])')
+        fields = []
         for s in sens:
             try:
-                canonical_input(s)
+                fields.append(canonical_input(s))
             except ValueError as err:
                 raise InputError(f"simulate.sensitivities: {err}") from None
-        if len({canonical_input(s) for s in sens}) != len(sens):
-            raise InputError(f"simulate.sensitivities = {sens!r}: names the same input twice")
+        if len(set(fields)) != len(fields):
+            raise InputError(f"simulate.sensitivities = {show(sens)}: names the same input twice")
         out["sensitivities"] = tuple(sens)
-    settings = ACCURACY["default"]
-    if "accuracy" in table:
-        acc = table["accuracy"]
-        if acc not in ACCURACY:
-            raise InputError(f"simulate.accuracy = {acc!r}: must be one of {', '.join(ACCURACY)}{_suggest(str(acc), ACCURACY)}")
-        settings = ACCURACY[acc]
-    changes = {}
+    settings = ACCURACY[_choice("simulate.accuracy", table["accuracy"], ACCURACY)] if "accuracy" in table else ACCURACY["default"]
+    changes: dict[str, Any] = {}
     if "solver" in table:
-        if table["solver"] not in _SOLVERS:
-            raise InputError(f"simulate.solver = {table['solver']!r}: must be one of {', '.join(_SOLVERS)}{_suggest(str(table['solver']), _SOLVERS)}")
-        changes["solver"] = table["solver"]
+        changes["solver"] = _choice("simulate.solver", table["solver"], tuple(_SOLVERS))
     if "n_steps" in table:
         n = table["n_steps"]
-        if n == "adaptive":
-            n = None
-        elif isinstance(n, bool) or not isinstance(n, int) or not (1 <= n <= 100000):
-            raise InputError(f"simulate.n_steps = {n!r}: must be an integer in [1, 100000] or \"adaptive\"")
-        changes["n_steps"] = n
+        changes["n_steps"] = None if n == "adaptive" else _integer("simulate.n_steps", n, 1, 100000, ' or "adaptive"')
     if "rtol" in table:
-        r = _number("simulate.rtol", table["rtol"])
+        r = number("simulate.rtol", table["rtol"])
         if not (1e-14 <= r < 1):
-            raise InputError(f"simulate.rtol = {r!r}: out of range, valid range is [1e-14, 1)")
-        changes["rtol"] = r
-        changes["atol"] = r * 1e-2
-        changes.setdefault("n_steps", None)
-    if changes:
-        settings = dataclasses.replace(settings, **changes)
-    out["settings"] = settings
-    for key, lo, hi in (("axial_points", 3, 100000), ("chunk_size", 1, 1 << 20)):
-        if key in table:
-            v = table[key]
-            if isinstance(v, bool) or not isinstance(v, int) or not (lo <= v <= hi):
-                raise InputError(f"simulate.{key} = {v!r}: must be an integer in [{lo}, {hi}]")
-            out[key] = v
+            raise InputError(f"simulate.rtol = {show(r)}: out of range, valid range is [1e-14, 1)")
+        if changes.get("n_steps", None) is not None:
+            raise InputError(
+                f"simulate.rtol = {show(r)}: applies to adaptive steps only, but simulate.n_steps = {changes['n_steps']}; "
+                'give n_steps = "adaptive" or leave rtol out'
+            )
+        changes.update(rtol=r, atol=r * 1e-2, n_steps=None)
+    out["settings"] = dataclasses.replace(settings, **changes) if changes else settings
+    if "axial_points" in table:
+        out["axial_points"] = _integer("simulate.axial_points", table["axial_points"], 3, 100000)
+    if "chunk_size" in table:
+        out["chunk_size"] = _integer("simulate.chunk_size", table["chunk_size"], 1, 1 << 20)
     return out
 
 
-def _parse_sweep(table: dict) -> tuple[str, dict[str, list[float]]]:
-    mode = table.get("mode", "grid")
-    if mode not in ("grid", "zip"):
-        raise InputError(f"sweep.mode = {mode!r}: must be \"grid\" or \"zip\"")
-    sweep = {}
-    for key, values in table.items():
+# ---------------------------------------------------------------------- [sweep]
+def _sweep_entries(table: Mapping) -> dict[str, Any]:
+    """Flatten ``"operation.fill" = [...]`` and ``[sweep.operation] fill = [...]`` to ``table.key``."""
+    entries: dict[str, Any] = {}
+    for key, value in table.items():
         if key == "mode":
             continue
+        if isinstance(value, dict) and key in INPUT_KEYS:
+            for sub, v in value.items():
+                entries[f"{key}.{sub}"] = v
+        else:
+            entries[key] = value
+    return entries
+
+
+def _parse_sweep(table: Mapping) -> tuple[str, dict[str, list[float]]]:
+    mode = table.get("mode", "grid")
+    if mode not in ("grid", "zip"):
+        raise InputError(f"sweep.mode = {show(mode)}: must be \"grid\" or \"zip\"")
+    sweep: dict[str, list[float]] = {}
+    for key, values in _sweep_entries(table).items():
         if key not in SWEEPABLE:
-            raise InputError(f"sweep.{key}: not a sweepable key{_suggest(key, SWEEPABLE)}; valid keys: {', '.join(SWEEPABLE)}")
+            short = key.rsplit(".", 1)[-1]
+            short = ALIASES.get(short, short)
+            hint = f" (did you mean {_TABLE_OF[short] + '.' + short!r}?)" if short in _TABLE_OF else did_you_mean(key, SWEEPABLE)
+            raise InputError(f"sweep.\"{key}\": not a sweepable key{hint}; valid keys: {', '.join(SWEEPABLE)}")
         if not isinstance(values, list) or not values:
-            raise InputError(f"sweep.\"{key}\" = {values!r}: must be a non-empty list of numbers")
-        sweep[key] = [_number(f"sweep.\"{key}\"[{i}]", v) for i, v in enumerate(values)]
-    speeds = [k for k in sweep if k in ("operation.speed", "operation.critical_speed_fraction")]
-    if len(speeds) > 1:
+            raise InputError(f"sweep.\"{key}\" = {show(values)}: must be a non-empty list of numbers")
+        sweep[key] = []
+        for i, v in enumerate(values):
+            label = f"sweep.\"{key}\"[{i}]"
+            sweep[key].append(number(label, v))
+            _check_key(key, v, label)
+    if all(k in sweep for k in SPEED_KEYS):
         raise InputError("sweep: give either \"operation.speed\" or \"operation.critical_speed_fraction\", not both")
     if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
         lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
         raise InputError(f"sweep: mode \"zip\" needs lists of equal length, got {lens}")
+    n = math.prod(len(v) for v in sweep.values()) if mode == "grid" else len(next(iter(sweep.values()), []))
+    if n > MAX_CASES:
+        raise InputError(f"sweep: {n} cases (mode \"{mode}\"), more than the limit of {MAX_CASES}; split the sweep")
     return mode, sweep
 
 
-def parse_scene(data: dict, *, source: str | None = None, extra_tables: tuple[str, ...] = ()) -> Scene:
-    """Validate a scene given as a dict (the parsed TOML). Raises ``InputError`` on any problem."""
+# ---------------------------------------------------------------------- scene
+def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple[str, ...] = ()) -> Scene:
+    """Validate a scene given as a dict (the parsed TOML). Raises ``InputError`` on any problem.
+
+    ``extra_tables`` names further top-level tables a caller accepts (kept raw in ``Scene.extra``).
+    """
+    if not isinstance(data, Mapping):
+        raise InputError(f"a scene must be a table of tables, got {type(data).__name__}")
     tables = tuple(INPUT_KEYS) + ("simulate", "sweep") + tuple(extra_tables)
-    values: dict[str, float] = {}
+    given: dict[str, float] = {}
     extra: dict[str, Any] = {}
     kwargs: dict[str, Any] = {}
     sweep_mode, sweep = "grid", {}
     for tname, table in data.items():
-        if tname not in tables:
-            raise InputError(f"[{tname}]: unknown table{_suggest(tname, tables)}; valid tables: {', '.join(tables)}")
         if tname in extra_tables:
             extra[tname] = table
             continue
+        if tname not in tables:
+            if not isinstance(table, dict):
+                where = f"put it in [{_TABLE_OF[tname]}]" if tname in _TABLE_OF else f"valid tables: {', '.join(tables)}"
+                raise InputError(f"{tname} = {show(table)}: values belong in a table, not at the top level; {where}")
+            raise InputError(f"[{tname}]: unknown table{did_you_mean(tname, tables)}; valid tables: {', '.join(tables)}")
         if not isinstance(table, dict):
-            raise InputError(f"{tname} = {table!r}: must be a table [{tname}]")
+            raise InputError(f"{tname} = {show(table)}: must be a table [{tname}]")
         if tname == "simulate":
             kwargs.update(_parse_simulate(table))
         elif tname == "sweep":
@@ -258,50 +332,35 @@ def parse_scene(data: dict, *, source: str | None = None, extra_tables: tuple[st
         else:
             for key, value in table.items():
                 if key not in INPUT_KEYS[tname]:
-                    raise _unknown(f"{tname}.", key, INPUT_KEYS[tname])
-                values[f"{tname}.{key}"] = _number(f"{tname}.{key}", value)
-    if "operation.speed" in values and "operation.critical_speed_fraction" in values:
-        raise InputError(
-            "operation: give exactly one of speed (rad/s) and critical_speed_fraction, not both "
-            f"(got speed = {values['operation.speed']!r}, critical_speed_fraction = {values['operation.critical_speed_fraction']!r})"
-        )
-    if "operation.speed" not in values and "operation.critical_speed_fraction" not in values:
+                    raise _unknown_key(tname, key, tuple(INPUT_KEYS[tname]))
+                name = f"{tname}.{key}"
+                given[name] = _scalar(name, value)
+                _check_key(name, value)  # the value as written, for the message
+    speeds = [k for k in SPEED_KEYS if k in given or k in sweep]
+    if len(speeds) > 1:
+        got = ", ".join(f"{k} = {show(given[k])}" if k in given else f"{k} swept" for k in speeds)
+        raise InputError(f"operation: give exactly one of speed (rad/s) and critical_speed_fraction, not both (got {got})")
+    for key in sweep:
+        if key in given:
+            raise InputError(f"{key} = {show(given[key])} is also swept in [sweep]; give one or the other")
+    values = dict(given)
+    if not speeds:
         values["operation.critical_speed_fraction"] = DEFAULT_CRITICAL_FRACTION
     for table, keys in INPUT_KEYS.items():
         for key, field in keys.items():
             name = f"{table}.{key}"
-            if name not in values and field in INPUT_FIELDS and field != "speed":
+            if name not in values and name not in SPEED_KEYS:
                 values[name] = float(getattr(_DEFAULTS, field))
-    for name, v in values.items():
-        if name == "operation.critical_speed_fraction":
-            if not (0 < v < 1):
-                raise InputError(
-                    f"operation.critical_speed_fraction = {v!r}: out of range, valid range is (0, 1); at or above 1 the charge centrifuges and the model does not apply"
-                )
-        else:
-            check_value(INPUT_KEYS[name.split(".")[0]][name.split(".")[1]], v)
-    for key, vals in sweep.items():
-        for i, v in enumerate(vals):
-            if key == "operation.critical_speed_fraction":
-                if not (0 < v < 1):
-                    raise InputError(f"sweep.\"{key}\"[{i}] = {v!r}: out of range, valid range is (0, 1); at or above 1 the charge centrifuges")
-            else:
-                try:
-                    check_value(INPUT_KEYS[key.split(".")[0]][key.split(".")[1]], v)
-                except InputError as err:
-                    raise InputError(f"sweep.{err}") from None
     scene = Scene(values=values, sweep_mode=sweep_mode, sweep=sweep, extra=extra, source=source, **kwargs)
-    try:
-        scene.inputs()  # validates every case (speed below critical, ...)
-    except InputError as err:
-        raise InputError(f"{'sweep: ' if sweep else ''}{err}") from None
+    scene.inputs()  # every case: speed below critical for each radius, ...
     return scene
 
 
 def load_scene(path: str | os.PathLike | None = None, *, extra_tables: tuple[str, ...] = ()) -> Scene:
-    """Read and validate a scene TOML file; ``None`` gives Table I. Raises ``InputError``."""
+    """Read and validate a scene TOML file; ``None`` gives Table I. Raises ``InputError``
+    (prefixed with the file name) for an unreadable file, invalid TOML or any bad value."""
     if path is None:
-        return parse_scene({})
+        return parse_scene({}, extra_tables=extra_tables)
     p = Path(path)
     try:
         text = p.read_bytes()
@@ -309,8 +368,8 @@ def load_scene(path: str | os.PathLike | None = None, *, extra_tables: tuple[str
         raise InputError(f"{p}: cannot read scene file ({err.strerror or err})") from None
     try:
         data = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(f"{p}: not a UTF-8 text file") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"{p}: invalid TOML: {err}") from None
     try:

@@ -1,17 +1,77 @@
-"""Range checks on physical inputs, run in NumPy before any tracing or compiling."""
+"""Validation of physical inputs: type and range checks, before anything is traced or compiled.
+
+One table, ``RANGES``, holds the valid range of every field of ``Inputs`` (SI units). Two
+functions share it, so that they cannot disagree:
+
+- ``validate_inputs`` (NumPy, eager) raises ``InputError`` with a one-line message naming the
+  field, the offending value and the valid range. Scenes and the CLI call it before compiling.
+- ``inputs_in_range`` (jax.numpy, traceable) returns a boolean per case, for code that runs under
+  jit/vmap without validation (a batched sweep): an out-of-range lane is then reported in its own
+  status instead of raising, and does not disturb the others.
+
+Besides the per-field ranges there is one cross-field condition: the speed must stay below the
+critical speed omega_c = sqrt(g / R) (rad/s); at and above it the charge centrifuges and the
+free-surface model does not apply.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any, Callable, Mapping
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ._errors import InputError
-from ._params import INPUT_FIELDS, Inputs
+from ._errors import InputError, did_you_mean
+from ._params import ALIASES, INPUT_FIELDS, Inputs
 
 MU_MAX = math.sqrt(3.0)
 
-#: Scene key (table.key) of each input field, used in messages.
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """An interval of valid values, with the unit and the reason shown in messages."""
+
+    lo: float
+    hi: float = math.inf
+    lo_closed: bool = False
+    hi_closed: bool = False
+    unit: str = ""
+    why: str = ""
+
+    def contains(self, v):
+        """Elementwise membership (NumPy or JAX arrays; NaN is never inside)."""
+        above = v >= self.lo if self.lo_closed else v > self.lo
+        below = v <= self.hi if self.hi_closed else v < self.hi
+        return above & below
+
+    def __str__(self) -> str:
+        hi = "inf" if self.hi == math.inf else ("sqrt(3) = 1.7320508" if self.hi == MU_MAX else f"{self.hi:g}")
+        text = f"{'[' if self.lo_closed else '('}{self.lo:g}, {hi}{']' if self.hi_closed else ')'}"
+        return f"{text} {self.unit}" if self.unit else text
+
+
+#: Valid range of each field of ``Inputs``. The speed has a second, cross-field bound: omega < sqrt(g/R).
+RANGES: dict[str, Range] = {
+    "radius": Range(0.0, unit="m"),
+    "length": Range(0.0, unit="m"),
+    "particle_density": Range(0.0, unit="kg/m^3"),
+    "solids_fraction": Range(0.0, 1.0, hi_closed=True),
+    "particle_diameter": Range(0.0, unit="m"),
+    "layer_depth": Range(0.0, unit="particle diameters"),
+    "repose_angle": Range(0.0, 90.0, lo_closed=True, unit="degrees", why="at 90 degrees the basal pressure vanishes"),
+    "granular_viscosity": Range(0.0, unit="Pa s"),
+    "friction": Range(0.0, MU_MAX, lo_closed=True,
+                      why="at or above sqrt(3) the slope equation (s - mu)(1 + s^2) = c has three real roots, so the surface is not unique"),
+    "speed": Range(0.0, unit="rad/s"),
+    "fill": Range(0.0, 1.0),
+    "gravity": Range(0.0, unit="m/s^2"),
+}
+assert set(RANGES) == set(INPUT_FIELDS)
+
+#: Scene key (``table.key``) of each input field, used in messages about scenes.
 SCENE_KEY = {
     "radius": "drum.radius", "length": "drum.length",
     "particle_density": "material.particle_density", "solids_fraction": "material.solids_fraction",
@@ -21,82 +81,181 @@ SCENE_KEY = {
     "gravity": "environment.gravity",
 }
 
-# (lower, lower_inclusive, upper, upper_inclusive, why)
-_RANGES = {
-    "radius": (0.0, False, math.inf, False, "m"),
-    "length": (0.0, False, math.inf, False, "m"),
-    "particle_density": (0.0, False, math.inf, False, "kg/m^3"),
-    "solids_fraction": (0.0, False, 1.0, True, "-"),
-    "particle_diameter": (0.0, False, math.inf, False, "m"),
-    "layer_depth": (0.0, False, math.inf, False, "particle diameters"),
-    "repose_angle": (0.0, True, 90.0, False, "degrees"),
-    "granular_viscosity": (0.0, False, math.inf, False, "Pa s"),
-    "friction": (0.0, True, MU_MAX, False, "-; at or above sqrt(3) the slope equation has three roots"),
-    "fill": (0.0, False, 1.0, False, "-"),
-    "gravity": (0.0, False, math.inf, False, "m/s^2"),
-}
+_CENTRIFUGES = "the charge centrifuges and the model does not apply"
 
 
-def _interval(lo, lo_inc, hi, hi_inc):
-    left = "[" if lo_inc else "("
-    right = "]" if hi_inc else ")"
-    hi_s = "inf" if hi == math.inf else ("sqrt(3) = 1.7320508" if hi == MU_MAX else f"{hi:g}")
-    return f"{left}{lo:g}, {hi_s}{right}"
+def show(value) -> str:
+    """A value as written in messages: floats in their shortest exact form, others by repr."""
+    if isinstance(value, (bool, np.bool_)):
+        return repr(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
-def _fmt(name: str, value, index) -> str:
-    where = SCENE_KEY.get(name, name)
-    if index is not None:
-        where += f"[{index}]"
-    return f"{where} = {value!r}"
+def _type_name(value) -> str:
+    if isinstance(value, np.ndarray):
+        kind = {"U": "strings", "S": "bytes", "b": "booleans", "c": "complex numbers", "O": "objects"}
+        return f"an array of {kind.get(value.dtype.kind, value.dtype)}"
+    return {"str": "a string", "list": "a list", "dict": "a table", "bool": "a boolean", "tuple": "a tuple",
+            "NoneType": "nothing"}.get(type(value).__name__, type(value).__name__)
 
 
-def check_value(name: str, value, index=None) -> None:
-    """Raise ``InputError`` if ``value`` of input field ``name`` is out of its valid range."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise InputError(f"{_fmt(name, value, index)}: must be a number")
+def out_of_range(label: str, value, rng: Range) -> InputError:
+    """The error for ``label = value`` outside ``rng``."""
+    unit = f" {rng.unit}" if rng.unit else ""
     v = float(value)
     if not math.isfinite(v):
-        raise InputError(f"{_fmt(name, value, index)}: must be finite")
-    if name == "speed":
-        if v <= 0:
-            raise InputError(f"{_fmt(name, value, index)} rad/s: must be > 0")
-        return
-    lo, lo_inc, hi, hi_inc, unit = _RANGES[name]
-    ok = (v >= lo if lo_inc else v > lo) and (v <= hi if hi_inc else v < hi)
-    if not ok:
-        raise InputError(f"{_fmt(name, value, index)}: out of range, valid range is {_interval(lo, lo_inc, hi, hi_inc)} ({unit})")
+        problem = "must be a finite number"
+    elif rng.lo == 0.0 and rng.hi == math.inf and not rng.lo_closed:
+        problem = "must be > 0"
+    else:
+        problem = "out of range"
+    why = f"; {rng.why}" if rng.why else ""
+    return InputError(f"{label} = {show(value)}{unit}: {problem}, valid range is {rng}{why}")
 
 
-def validate_inputs(inputs: Inputs | dict, index=None) -> None:
-    """Check every field of ``inputs`` (scalars or 1-D arrays of cases) before any compile.
+def above_critical(label: str, speed: float, radius: float, gravity: float) -> InputError:
+    """The error for a speed at or above the critical speed sqrt(g / R) (rad/s)."""
+    wc = math.sqrt(gravity / radius)
+    return InputError(
+        f"{label} = {show(speed)} rad/s: at or above the critical speed sqrt(g/R) = {wc:.6g} rad/s "
+        f"(critical_speed_fraction {speed / wc:.4g}); {_CENTRIFUGES}, valid range is (0, {wc:.6g}) rad/s"
+    )
 
-    Raises ``InputError`` naming the field, the value and the valid range. Speeds at or above the
-    critical speed sqrt(g / R) are rejected: the charge centrifuges and the model does not apply.
+
+def number(label: str, value) -> float:
+    """``value`` as a float if it is a real number (not a bool, string, list, ...), else ``InputError``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        hint = ""
+        if isinstance(value, str):
+            try:
+                float(value)
+                hint = " (write the number without quotes)"
+            except ValueError:
+                pass
+        raise InputError(f"{label} = {show(value)}: must be a number, got {_type_name(value)}{hint}")
+    return float(value)
+
+
+def check_value(name: str, value, label: str | None = None) -> float:
+    """Check one scalar value of input field ``name``; return it as a float or raise ``InputError``.
+
+    ``label`` names it in the message (default: the field name). The cross-field speed bound is
+    not checked here (see ``validate_inputs``).
     """
-    values = inputs if isinstance(inputs, dict) else {f: getattr(inputs, f) for f in INPUT_FIELDS}
-    arrays = {k: np.atleast_1d(np.asarray(v, dtype=object if not _numeric(v) else float)) for k, v in values.items()}
-    n = max(a.shape[0] for a in arrays.values())
-    for k, a in arrays.items():
-        for i in range(a.shape[0]):
-            check_value(k, a[i].item() if hasattr(a[i], "item") else a[i], None if n == 1 and index is None else (i if index is None else index))
-    R = np.broadcast_to(np.asarray(arrays["radius"], float), (n,))
-    g = np.broadcast_to(np.asarray(arrays["gravity"], float), (n,))
-    w = np.broadcast_to(np.asarray(arrays["speed"], float), (n,))
-    wc = np.sqrt(g / R)
-    bad = np.nonzero(w >= wc)[0]
-    if bad.size:
-        i = int(bad[0])
-        idx = None if n == 1 and index is None else (i if index is None else index)
-        raise InputError(
-            f"{_fmt('speed', float(w[i]), idx)} rad/s: at or above the critical speed sqrt(g/R) = {wc[i]:.6g} rad/s "
-            f"(critical_speed_fraction {w[i] / wc[i]:.4g}); the charge centrifuges and the model does not apply, valid range is (0, {wc[i]:.6g})"
-        )
+    label = label or name
+    v = number(label, value)
+    if not (math.isfinite(v) and bool(RANGES[name].contains(v))):
+        raise out_of_range(label, value, RANGES[name])
+    return v
 
 
-def _numeric(v) -> bool:
+def _as_array(label: str, value) -> np.ndarray:
+    if isinstance(value, jax.core.Tracer):
+        raise TypeError(f"validate_inputs needs concrete values, got a traced {label}: call it outside jit/vmap/grad")
+    if isinstance(value, (bool, np.bool_, str, bytes, dict, type(None))):
+        number(label, value)  # raises with the type in the message
     try:
-        np.asarray(v, dtype=float)
-        return not isinstance(v, (bool, str))
+        a = np.asarray(value)
     except (TypeError, ValueError):
-        return False
+        raise InputError(f"{label} = {show(value)}: must be a number or a 1-D array of numbers, got {_type_name(value)}") from None
+    if a.dtype == object:
+        for i, v in enumerate(a.reshape(-1)):
+            number(f"{label}[{i}]" if a.ndim else label, v)
+        a = a.astype(float)
+    elif a.dtype.kind not in "iuf":
+        raise InputError(f"{label} = {show(value)}: must be a number or a 1-D array of numbers, got {_type_name(a)}")
+    if a.ndim > 1:
+        raise InputError(f"{label}: must be a number or a 1-D array of cases, got an array of shape {a.shape}")
+    if a.size == 0:
+        raise InputError(f"{label}: an empty array, no cases")
+    return a.astype(np.float64)
+
+
+def _fields(inputs: Inputs | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(inputs, Inputs):
+        return {f: getattr(inputs, f) for f in INPUT_FIELDS}
+    if not isinstance(inputs, Mapping):
+        raise TypeError(f"validate_inputs takes an Inputs or a dict of its fields, got {type(inputs).__name__}")
+    for k in inputs:
+        if k not in INPUT_FIELDS:
+            raise InputError(f"{k}: unknown input{did_you_mean(str(k), INPUT_FIELDS, ALIASES)}; valid inputs: {', '.join(INPUT_FIELDS)}")
+    defaults = Inputs()
+    return {f: inputs[f] if f in inputs else getattr(defaults, f) for f in INPUT_FIELDS}
+
+
+def check_cases(
+    values: Mapping[str, Any],
+    labels: Mapping[str, str] | None = None,
+    describe_case: Callable[[int], str] | None = None,
+) -> int:
+    """Validate every case of ``values`` (input field -> scalar or (N,) array; every field present).
+
+    ``labels`` names the fields in messages (default: the field names); ``describe_case(i)``, if
+    given, prefixes the message about case i (default: an index ``[i]`` after the name when there
+    are several cases). Returns the number of cases N. Raises ``InputError`` for the first problem.
+    """
+    labels = labels or {}
+    arrays = {f: _as_array(labels.get(f, f), values[f]) for f in INPUT_FIELDS}
+    sizes = {f: a.shape[0] for f, a in arrays.items() if a.ndim == 1 and a.shape[0] != 1}
+    if len(set(sizes.values())) > 1:
+        shapes = ", ".join(f"{labels.get(f, f)}: {n}" for f, n in sizes.items())
+        raise InputError(f"inputs have different numbers of cases ({shapes}); give scalars or arrays of one length")
+    n = next(iter(sizes.values()), 1)
+    batched = any(a.ndim == 1 for a in arrays.values())
+    arrays = {f: np.broadcast_to(a.reshape(-1), (n,)) for f, a in arrays.items()}
+
+    def where(f: str, i: int) -> str:
+        label = labels.get(f, f)
+        if describe_case is not None:
+            return f"{describe_case(i)}: {label}"
+        if np.ndim(values[f]) == 1:
+            return f"{label}[{i}]"
+        return f"{label} (case {i})" if batched else label
+
+    for f in INPUT_FIELDS:
+        a = arrays[f]
+        bad = ~(np.isfinite(a) & RANGES[f].contains(a))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise out_of_range(where(f, i), a[i].item(), RANGES[f])
+    w, R, g = arrays["speed"], arrays["radius"], arrays["gravity"]
+    bad = w >= np.sqrt(g / R)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise above_critical(where("speed", i), float(w[i]), float(R[i]), float(g[i]))
+    return n
+
+
+def validate_inputs(inputs: Inputs | Mapping[str, Any]) -> None:
+    """Check every field of ``inputs`` before anything is compiled; raise ``InputError`` if one is bad.
+
+    Args:
+        inputs: an ``Inputs`` (fields scalars or 1-D arrays of cases) or a dict of some of its
+            fields (the others take their Table I defaults).
+
+    Raises:
+        InputError: one line naming the field (with ``[i]``, the case index, for arrays), the value
+            and the valid range: fill outside (0, 1), friction outside [0, sqrt(3)), solids
+            fraction outside (0, 1], a non-positive radius, length, density, diameter, layer
+            depth, viscosity, speed or gravity, a repose angle outside [0, 90) degrees, a
+            non-finite or non-numeric value, arrays of different lengths, or a speed at or above
+            the critical speed sqrt(g / R) (the charge centrifuges; the model does not apply).
+        TypeError: for traced values (call it outside jit) or an argument of the wrong kind.
+    """
+    check_cases(_fields(inputs))
+
+
+def inputs_in_range(inputs: Inputs):
+    """Traceable: True where every field of ``inputs`` is finite and in ``RANGES`` and the speed is
+    below critical (bool array of the fields' broadcast shape). Composes with jit and vmap; use it
+    to flag lanes of an unvalidated batch rather than raising."""
+    ok = jnp.asarray(True)
+    for f in INPUT_FIELDS:
+        v = jnp.asarray(getattr(inputs, f))
+        ok = ok & jnp.isfinite(v) & RANGES[f].contains(v)
+    return ok & (inputs.speed < jnp.sqrt(inputs.gravity / inputs.radius))

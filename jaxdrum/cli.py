@@ -39,6 +39,16 @@ def _summary(results) -> str:
     return "\n".join(lines)
 
 
+def _warning_lines(results) -> list[str]:
+    """One line per validity warning (``jaxdrum._params.WARNINGS``): per code, how many cases."""
+    from ._params import WARNINGS
+
+    codes = [c for w in results.warnings for c in w]
+    if results.n_cases == 1 and not results.scene.sweep:
+        return [f"warning: {WARNINGS[c]}" for c in codes]
+    return [f"warning: {codes.count(c)} of {results.n_cases} cases: {WARNINGS[c]}" for c in WARNINGS if c in codes]
+
+
 def _cmd_run(args) -> int:
     from . import enable_compilation_cache, load_scene, run_scene, write_results
 
@@ -52,7 +62,29 @@ def _cmd_run(args) -> int:
     if not args.quiet:
         print(f"jaxdrum run: {args.scene or 'Table I (default scene)'}")
         print(_summary(results))
+        for line in _warning_lines(results):
+            print(line, file=sys.stderr)
         print(f"wrote {', '.join(str(f) for f in files)}  (solve {t1 - t0:.2f} s, write {t2 - t1:.2f} s)")
+    return 0
+
+
+def _cmd_sensitivity(args) -> int:
+    from . import enable_compilation_cache, load_sensitivity_scene, sensitivity_study, write_sobol
+
+    scene, ranges, options = load_sensitivity_scene(args.scene)  # validates before anything is compiled
+    enable_compilation_cache()
+    result = sensitivity_study(scene, ranges, options, progress=None if not args.quiet else False)
+    files = write_sobol(result, args.out, scene, figures=not args.no_figures)
+    if not args.quiet:
+        print(f"jaxdrum sensitivity: {args.scene}: {result.n_samples} samples (N = {result.n_base}, {len(ranges)} inputs), "
+              f"evaluated in {result.seconds['evaluate']:.1f} s")
+        width = max(len(n) for n in result.names)
+        for o in result.outputs:
+            print(f"{o}:  {'input':{width}s}   S1 (+-{int(result.conf_level * 100)} %)    ST (+-)")
+            for i, n in enumerate(result.names):
+                print(f"  {' ' * len(o)}{n:{width}s}  {result.S1[o][i]:7.4f} +- {result.S1_conf[o][i]:.4f}  "
+                      f"{result.ST[o][i]:7.4f} +- {result.ST_conf[o][i]:.4f}")
+        print(f"wrote {', '.join(str(f) for f in files)}")
     return 0
 
 
@@ -65,6 +97,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     run.set_defaults(func=_cmd_run)
+    sens = sub.add_parser("sensitivity", help="Sobol indices over the [ranges] of a scene ([sobol]: samples, outputs, ...)")
+    sens.add_argument("scene", help="scene TOML file with a [ranges] table")
+    sens.add_argument("--out", default="jaxdrum-sensitivity", help="output directory (default: ./jaxdrum-sensitivity)")
+    sens.add_argument("--no-figures", action="store_true", help="write no bar chart")
+    sens.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    sens.set_defaults(func=_cmd_sensitivity)
     for ep in entry_points(group="jaxdrum.commands"):
         ep.load()(sub)
     return parser

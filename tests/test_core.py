@@ -123,8 +123,9 @@ def test_scale_invariance_in_radius(table1):
     fn = jaxdrum.compiled_simulator(effects=("azimuthal", "axial"), batched=False)
     base = fn(table1)
     k = 7.5
-    # Lambda ~ h0^3 / (eta omega R^2): scale eta by 1/k^2 to hold Lambda fixed
-    big = table1.replace(radius=table1.radius * k, length=table1.length * k, granular_viscosity=table1.granular_viscosity / k**2)
+    # same fraction of critical speed (omega / sqrt(k)); Lambda ~ 1 / (eta omega R^2) held fixed by eta / k^1.5
+    big = table1.replace(radius=table1.radius * k, length=table1.length * k, speed=table1.speed / k**0.5,
+                         granular_viscosity=table1.granular_viscosity / k**1.5)
     out = fn(big)
     assert float(out["Lambda"]) == pytest.approx(float(base["Lambda"]), rel=1e-13)
     for key in ("y_mid", "y_end", "x_start"):
