@@ -332,7 +332,6 @@ BAD_LANES = {
     "zero_solids_fraction": dict(solids_fraction=0.0),
 }
 #: bad lanes whose Lambda stays positive and finite, so that the solve runs and reports ``ok``
-MODEL_DOES_NOT_CHECK = {"negative_radius", "above_critical_speed", "infinite_length"}
 GOOD_LANE = "L0.1-mu0.4-a0.4-R0.01"  # converges in the clean batch; a bad value replaces it
 
 
@@ -347,13 +346,7 @@ def _bit_identical_except(a, b, lane: int) -> list[str]:
     return diffs
 
 
-@pytest.mark.parametrize(
-    "name",
-    [pytest.param(n, marks=pytest.mark.xfail(strict=False, reason=(
-        "the model does not range-check physical inputs: Lambda stays positive, the lane reports ok; "
-        "fix proposed in the report (mask Lambda with jaxdrum._validate.inputs_in_range)")))
-     if n in MODEL_DOES_NOT_CHECK else n for n in BAD_LANES],
-)
+@pytest.mark.parametrize("name", BAD_LANES)
 def test_one_invalid_lane_leaves_the_others_bit_identical(benign, benign_forward, fwd_fn, name):
     x, _ = benign
     lane = _lane_of(GOOD_LANE)
