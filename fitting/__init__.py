@@ -1,1 +1,44 @@
-"""fitting: calibration of jaxdrum's hard-to-measure parameters against measured axial profiles."""
+"""fitting: calibration of jaxdrum's hard-to-measure parameters (granular viscosity eta, friction
+mu, hence Lambda) against measured axial surface profiles.
+
+A calibration file is a jaxdrum scene with a ``[fit]`` table naming the fitted inputs and one
+``[[experiment]]`` table per measured profile (a CSV of z, y and optionally sigma, in metres).
+``fit`` minimises the squared misfit between every profile and Eq. [2] of the forward model,
+over all experiments jointly (one vmapped, compiled objective; gradients by reverse mode through
+the shooting solve; optax L-BFGS, then a Levenberg-Marquardt polish), and reports each parameter
+with its Gauss-Newton standard error, the fitted Lambda of each experiment, and plain warnings
+when the data cannot identify a parameter. ``jaxdrum fit CALIB.toml`` runs it from the command
+line. jaxdrum itself never imports this package.
+
+The public names below are imported on first use, so that loading the ``jaxdrum fit`` command
+(``fitting.cli``) keeps ``jaxdrum --help`` and ``jaxdrum run`` fast.
+"""
+
+import importlib
+
+_EXPORTS = {
+    "parameter_draws": "_bands", "profile_band": "_bands",
+    "Calibration": "_calibration", "Experiment": "_calibration", "load_calibration": "_calibration",
+    "parse_calibration": "_calibration",
+    "FitResult": "_fit", "fit": "_fit",
+    "ProblemData": "_objective", "compiled_loss": "_objective", "compiled_objective": "_objective", "pack": "_objective",
+    "write_fit": "_output",
+    "FITTABLE": "_params",
+    "Profile": "_profile", "ProfileError": "_profile", "check_profile": "_profile", "read_profile": "_profile",
+    "model_heights": "_synthetic", "predict": "_synthetic", "synthetic_heights": "_synthetic",
+    "PAPER_TABLE1": "_target", "TargetResult": "_target", "paper_target_eta": "_target",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

@@ -1,12 +1,73 @@
-"""``jaxdrum fit`` (registered through the ``jaxdrum.commands`` entry point)."""
+"""``jaxdrum fit CALIB.toml [--out DIR]`` (registered through the ``jaxdrum.commands`` entry point).
+
+Validates the calibration file and its profiles before anything is compiled, fits with a
+progress bar on stderr, prints a summary, and writes fit.json and one figure per experiment
+into DIR, all or nothing. Errors are ``jaxdrum.InputError`` one-liners (jaxdrum's main prints
+them without a traceback and exits with status 2).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("fit", help="calibrate parameters against measured axial profiles")
-    p.add_argument("calibration", help="calibration TOML file")
-    p.add_argument("--out", default="jaxdrum-fit", help="output directory")
+    p = subparsers.add_parser(
+        "fit", help="calibrate parameters (e.g. eta, mu) against measured axial profiles",
+        description="Fit the [fit] parameters of a calibration TOML to its [[experiment]] profiles (CSV: z, y[, sigma] in m).",
+    )
+    p.add_argument("calibration", help="calibration TOML file (a scene with [fit] and [[experiment]] tables)")
+    p.add_argument("--out", default="jaxdrum-fit", help="output directory (default: ./jaxdrum-fit)")
+    p.add_argument("--no-figures", action="store_true", help="write fit.json only")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_cmd_fit)
 
 
+def _fmt(v: float, s: float) -> str:
+    if not math.isfinite(s):
+        return f"{v:.6g} (not identifiable)"
+    return f"{v:.6g} ± {s:.3g}  ({s / abs(v):.2%})" if v else f"{v:.6g} ± {s:.3g}"
+
+
+def summary(result) -> str:
+    """Plain-text summary of a ``FitResult``."""
+    from ._params import unit
+
+    lines = []
+    for f, v, s in zip(result.parameters, result.value, result.stderr):
+        lines.append(f"  {f} = {_fmt(float(v), float(s))} {unit(f)}")
+    for e, lam, ls in zip(result.calibration.experiments, result.Lambda, result.Lambda_stderr):
+        lines.append(f"  Lambda[{e.name}] = {_fmt(float(lam), float(ls))}")
+    state = "converged" if result.converged else "NOT converged"
+    lines.append(
+        f"  loss = {result.loss:.6g}, {state} ({result.message}) after {result.iterations} iterations "
+        f"({result.lbfgs_iterations} L-BFGS + {result.lm_iterations} Levenberg-Marquardt, {result.evaluations} evaluations)"
+    )
+    for w in result.warnings:
+        lines.append(f"  warning: {w}")
+    return "\n".join(lines)
+
+
 def _cmd_fit(args) -> int:
-    raise SystemExit("jaxdrum fit: not yet available")
+    import jaxdrum
+
+    from ._calibration import load_calibration
+    from ._fit import fit
+    from ._output import write_fit
+
+    cal = load_calibration(args.calibration)  # validates everything before any compile
+    jaxdrum.enable_compilation_cache()
+    t0 = time.perf_counter()
+    result = fit(cal, progress=not args.quiet)
+    t1 = time.perf_counter()
+    files = write_fit(result, args.out, figures=not args.no_figures)
+    if not args.quiet:
+        print(f"jaxdrum fit: {args.calibration}: {len(cal.experiments)} experiments, {cal.n_points} points, fitting {', '.join(cal.parameters)}")
+        print(summary(result))
+        print(f"wrote {', '.join(str(f) for f in files)}  (fit {t1 - t0:.1f} s, write {time.perf_counter() - t1:.1f} s)")
+    for w in result.warnings:
+        if args.quiet:
+            print(f"jaxdrum fit: warning: {w}", file=sys.stderr)
+    return 0

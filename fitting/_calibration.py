@@ -1,0 +1,271 @@
+"""Calibration files: a jaxdrum scene with a ``[fit]`` table and ``[[experiment]]`` tables.
+
+```toml
+[drum]
+radius = 0.238
+length = 0.476
+[material]
+granular_viscosity = 0.003    # starting guess of a fitted parameter
+friction = 0.3                # starting guess
+[fit]
+parameters = ["granular_viscosity", "friction"]   # any continuous scene inputs (or eta, mu, omega)
+max_iterations = 100          # optional: L-BFGS iterations before the Levenberg-Marquardt polish
+[[experiment]]
+critical_speed_fraction = 0.3 # any scene input key (flat) except the fitted ones
+fill = 0.4
+profile = "exp1.csv"          # relative to this file
+name = "slow"                 # optional label (default: the CSV file's stem)
+```
+
+Everything outside ``[fit]`` and ``[[experiment]]`` is the base scene shared by all experiments;
+each experiment overrides the keys it names. The values of the fitted parameters in the base
+scene are the starting guesses; a fitted parameter is shared by every experiment, so no
+experiment may set it. Everything is validated here, before anything is compiled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import jaxdrum
+from jaxdrum import InputError, Inputs, SolverSettings
+from jaxdrum._scene import INPUT_KEYS
+from jaxdrum._validate import SCENE_KEY
+
+from ._params import FITTABLE, canonical_parameter, to_unconstrained
+from ._profile import Profile, ProfileError, check_profile, read_profile
+
+FIT_KEYS = ("parameters", "max_iterations")
+#: flat experiment key -> scene table
+EXPERIMENT_INPUT_KEYS = {key: table for table, keys in INPUT_KEYS.items() for key in keys}
+EXPERIMENT_KEYS = ("profile", "name") + tuple(EXPERIMENT_INPUT_KEYS)
+_SPEED_KEYS = ("speed", "critical_speed_fraction")
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """One measured profile and the drum and operation it was measured at.
+
+    Attributes:
+        name: label (used for figure file names).
+        inputs: the experiment's inputs (float64 scalars, SI units) at the starting guess.
+        critical_speed_fraction: omega / sqrt(g / R) when the experiment gives its speed that way
+            (then the speed follows R and g if those are fitted), else None.
+        profile: the measured points.
+    """
+
+    name: str
+    inputs: Inputs
+    critical_speed_fraction: float | None
+    profile: Profile
+
+
+@dataclasses.dataclass(frozen=True)
+class Calibration:
+    """A validated calibration problem.
+
+    Attributes:
+        parameters: fitted input fields, in order.
+        start: starting guesses (SI units), shape (p,).
+        experiments: the measured profiles with their drums and operating points.
+        settings: numerical settings of the surface solve (from ``[simulate]``).
+        max_iterations: L-BFGS iterations before the Levenberg-Marquardt polish.
+        source: the TOML file, if any.
+    """
+
+    parameters: tuple[str, ...]
+    start: np.ndarray
+    experiments: tuple[Experiment, ...]
+    settings: SolverSettings = SolverSettings()
+    max_iterations: int = 100
+    source: str | None = None
+
+    @property
+    def weighted(self) -> bool:
+        """True when the profiles carry a sigma column (then no noise level is estimated)."""
+        return self.experiments[0].profile.sigma is not None
+
+    @property
+    def n_points(self) -> int:
+        return sum(e.profile.n for e in self.experiments)
+
+    def with_profiles(self, ys) -> "Calibration":
+        """The same calibration with new heights y (m) for each experiment's points."""
+        exps = tuple(dataclasses.replace(e, profile=e.profile.with_y(y)) for e, y in zip(self.experiments, ys, strict=True))
+        return dataclasses.replace(self, experiments=exps)
+
+    def with_start(self, **start) -> "Calibration":
+        """The same calibration from other starting guesses (SI units, by field name or alias)."""
+        s = self.start.copy()
+        for k, v in start.items():
+            f = canonical_parameter(k)
+            if f not in self.parameters:
+                raise InputError(f"with_start: {k!r} is not a fitted parameter; fitted: {', '.join(self.parameters)}")
+            to_unconstrained(f, v)
+            s[self.parameters.index(f)] = float(v)
+        return dataclasses.replace(self, start=s)
+
+
+def _suggest(name, options) -> str:
+    close = difflib.get_close_matches(str(name), list(options), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _parse_fit(table) -> tuple[tuple[str, ...], int]:
+    if not isinstance(table, dict):
+        raise InputError("fit must be a table [fit] with parameters = [...]")
+    for key in table:
+        if key not in FIT_KEYS:
+            raise InputError(f"fit.{key}: unknown key{_suggest(key, FIT_KEYS)}; valid keys: {', '.join(FIT_KEYS)}")
+    if "parameters" not in table:
+        raise InputError("fit.parameters: missing; give the inputs to fit, e.g. parameters = [\"granular_viscosity\", \"friction\"]")
+    names = table["parameters"]
+    if isinstance(names, str):
+        names = [names]
+    if not isinstance(names, list) or not names:
+        raise InputError(f"fit.parameters = {names!r}: must be a non-empty list of input names")
+    fields = tuple(canonical_parameter(n) for n in names)
+    for f in fields:
+        if f not in FITTABLE:
+            raise InputError(f"fit.parameters: {f!r} cannot be fitted; fittable inputs: {', '.join(FITTABLE)}")
+    if len(set(fields)) != len(fields):
+        raise InputError(f"fit.parameters = {names!r}: names the same input twice")
+    max_it = table.get("max_iterations", 100)
+    if isinstance(max_it, bool) or not isinstance(max_it, int) or not 0 <= max_it <= 100000:
+        raise InputError(f"fit.max_iterations = {max_it!r}: must be an integer in [0, 100000]")
+    return fields, max_it
+
+
+def _experiment_name(i: int, table: dict, profile) -> str:
+    name = table.get("name")
+    if name is None:
+        name = Path(profile).stem if isinstance(profile, str) else f"experiment{i}"
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", name):
+        raise InputError(f"experiment[{i}].name = {name!r}: must be 1-64 letters, digits, '_', '-' or '.' (it names the figure file)")
+    return name
+
+
+def _first_case(scene) -> Inputs:
+    batch = scene.inputs()
+    return Inputs(**{f: float(getattr(batch, f)[0]) for f in jaxdrum.INPUT_FIELDS})
+
+
+def _scene_values(scene) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for key, v in scene.values.items():
+        t, k = key.split(".")
+        out.setdefault(t, {})[k] = v
+    return out
+
+
+def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: str | None = None) -> Calibration:
+    """Validate a calibration given as a dict (the parsed TOML).
+
+    ``profile`` of an experiment may be a path (relative to ``base_dir``) or a ``Profile``.
+    Raises ``InputError`` (one line) on any problem.
+    """
+    if "sweep" in data:
+        raise InputError("[sweep]: a calibration file takes no sweep; give one [[experiment]] table per measured profile instead")
+    if isinstance(data.get("simulate"), dict) and "sensitivities" in data["simulate"]:
+        raise InputError("simulate.sensitivities: not used by a calibration (standard errors are reported instead); remove it")
+    scene = jaxdrum.parse_scene(data, source=source, extra_tables=("fit", "experiment"))
+    if "fit" not in data:
+        raise InputError("[fit]: missing; a calibration file needs [fit] parameters = [...] and one [[experiment]] per measured profile")
+    if "experiment" not in data:
+        raise InputError("[[experiment]]: missing; give one [[experiment]] table (with profile = \"file.csv\") per measured profile")
+    fields, max_it = _parse_fit(scene.extra["fit"])
+    tables = scene.extra["experiment"]
+    if isinstance(tables, dict):
+        tables = [tables]
+    if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
+        raise InputError("experiment must be one or more [[experiment]] tables (note the double brackets)")
+    base = _scene_values(scene)
+    base_inputs = _first_case(scene)
+    start = np.array([float(getattr(base_inputs, f)) for f in fields])
+    for f, v in zip(fields, start):
+        try:
+            to_unconstrained(f, v)
+        except InputError as err:
+            raise InputError(f"{SCENE_KEY[f]}: {err}") from None
+    fitted_keys = set(fields) | (set(_SPEED_KEYS) if "speed" in fields else set())
+    experiments, names = [], {}
+    for i, table in enumerate(tables, start=1):
+        where = f"experiment[{i}]"
+        for key in table:
+            if key not in EXPERIMENT_KEYS:
+                raise InputError(f"{where}.{key}: unknown key{_suggest(key, EXPERIMENT_KEYS)}; valid keys: {', '.join(EXPERIMENT_KEYS)}")
+            if key in fitted_keys:
+                what = "speed" if key in _SPEED_KEYS else key
+                raise InputError(
+                    f"{where}.{key}: {what} is a fitted parameter, shared by all experiments; set its starting guess in the base scene, not per experiment"
+                )
+        if "profile" not in table:
+            raise InputError(f"{where}.profile: missing; give the measured profile CSV, e.g. profile = \"exp{i}.csv\"")
+        prof = table["profile"]
+        if not isinstance(prof, (str, Profile)):
+            raise InputError(f"{where}.profile = {prof!r}: must be a file name (relative to the calibration file)")
+        name = _experiment_name(i, table, prof)
+        if name in names:
+            raise InputError(f"{where}.name = {name!r}: repeats the name of experiment[{names[name]}]; give each experiment its own name")
+        names[name] = i
+        values = {t: dict(kv) for t, kv in base.items()}
+        if any(k in table for k in _SPEED_KEYS):
+            values["operation"].pop("speed", None)
+            values["operation"].pop("critical_speed_fraction", None)
+        for key, v in table.items():
+            if key in EXPERIMENT_INPUT_KEYS:
+                values.setdefault(EXPERIMENT_INPUT_KEYS[key], {})[key] = v
+        try:
+            sc = jaxdrum.parse_scene(values)
+        except InputError as err:
+            raise InputError(f"{where}: {err}") from None
+        inputs = _first_case(sc)
+        frac = sc.values.get("operation.critical_speed_fraction")
+        if isinstance(prof, str):
+            path = Path(prof) if Path(prof).is_absolute() else Path(base_dir) / prof
+            profile = read_profile(path)
+        else:
+            profile = prof
+        check_profile(profile, float(inputs.radius), float(inputs.length), len(fields))
+        experiments.append(Experiment(name, inputs, None if "speed" in fields or frac is None else float(frac), profile))
+    weighted = [e.profile.sigma is not None for e in experiments]
+    if any(weighted) and not all(weighted):
+        with_s = ", ".join(e.name for e, w in zip(experiments, weighted) if w)
+        without = ", ".join(e.name for e, w in zip(experiments, weighted) if not w)
+        raise InputError(f"sigma: given for {with_s} but not for {without}; give a sigma column in every profile or in none")
+    n_total = sum(e.profile.n for e in experiments)
+    if not weighted[0] and n_total <= len(fields):
+        raise InputError(
+            f"{n_total} data points in all: need more than the {len(fields)} fitted parameters to estimate the noise level (or give a sigma column)"
+        )
+    return Calibration(fields, start, tuple(experiments), scene.settings, max_it, source)
+
+
+def load_calibration(path: str | os.PathLike) -> Calibration:
+    """Read and validate a calibration TOML file (profiles relative to it). Raises ``InputError``
+    with a one-line message naming the file (and the CSV file and line for data problems)."""
+    p = Path(path)
+    try:
+        text = p.read_bytes()
+    except OSError as err:
+        raise InputError(f"{p}: cannot read calibration file ({err.strerror or err})") from None
+    try:
+        data: dict[str, Any] = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"{p}: invalid TOML: {err}") from None
+    try:
+        return parse_calibration(data, base_dir=p.parent, source=str(p))
+    except ProfileError as err:
+        raise ProfileError(str(err)) from None  # already names the CSV file and line
+    except InputError as err:
+        raise InputError(f"{p}: {err}") from None

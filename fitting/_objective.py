@@ -1,0 +1,148 @@
+"""The compiled least-squares objective: residuals of every experiment's profile against Eq. [2].
+
+All experiments are evaluated together by ``jax.vmap`` over their ``Inputs`` inside one
+``jax.jit``-compiled function, traced once per (fitted parameters, solver settings, number of
+experiments, padded profile length). Profiles of different lengths are padded to a common length
+(a multiple of 16, so that similar calibrations share the compiled code) with zero weight. The
+data are arguments, not constants, so new data (another noise realisation, another calibration
+of the same shape) reuse the compiled code.
+
+One call returns the residual vector r (length E * N), its Jacobian J = dr/du (by reverse mode:
+the shooting solve is differentiated once, by ``jax.vjp``, for the five features of each
+experiment, then chained through the cheap Eq. [2]), the gradient of 0.5 |r|^2 (reverse mode,
+what ``jax.grad`` computes), the features and their Jacobian (for standard errors of Lambda,
+y_mid and y_end), and the solver status of each experiment.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxdrum
+from jaxdrum import Inputs, SolverSettings
+
+from ._params import to_physical
+
+#: Per-experiment features, in this order: y_mid (m), y_end (m), R (m), L (m), Lambda (-).
+FEATURES = ("y_mid", "y_end", "radius", "length", "Lambda")
+PAD = 16
+
+
+class ProblemData(NamedTuple):
+    """The data of a calibration as float64 arrays (a pytree; E experiments, N padded points).
+
+    Attributes:
+        inputs: every input of each experiment at the starting guess, leaves of shape (E,).
+        use_fraction: 1.0 where the experiment's speed is critical_speed_fraction * sqrt(g / R)
+            (so it follows R and g if those are fitted), else 0.0; shape (E,).
+        fraction: that critical-speed fraction (0 where unused); shape (E,).
+        z: axial positions (m), shape (E, N); padding at L / 2.
+        y: measured heights (m), shape (E, N); padding 0.
+        sqrt_w: 1 / sigma (1/m), or 1 without sigma, and 0 on padding; shape (E, N).
+    """
+
+    inputs: Inputs
+    use_fraction: jax.Array
+    fraction: jax.Array
+    z: jax.Array
+    y: jax.Array
+    sqrt_w: jax.Array
+
+
+def padded_length(n: int) -> int:
+    return max(PAD, -(-n // PAD) * PAD)
+
+
+def pack(calibration) -> ProblemData:
+    """The arrays of a ``Calibration`` (NumPy float64)."""
+    exps = calibration.experiments
+    E = len(exps)
+    N = padded_length(max(e.profile.n for e in exps))
+    z = np.zeros((E, N))
+    y = np.zeros((E, N))
+    sw = np.zeros((E, N))
+    for i, e in enumerate(exps):
+        n = e.profile.n
+        z[i, :] = 0.5 * float(e.inputs.length)
+        z[i, :n] = e.profile.z
+        y[i, :n] = e.profile.y
+        sw[i, :n] = 1.0 if e.profile.sigma is None else 1.0 / e.profile.sigma
+    inputs = Inputs(**{f: np.array([float(getattr(e.inputs, f)) for e in exps]) for f in jaxdrum.INPUT_FIELDS})
+    use = np.array([0.0 if e.critical_speed_fraction is None else 1.0 for e in exps])
+    frac = np.array([0.0 if e.critical_speed_fraction is None else e.critical_speed_fraction for e in exps])
+    return ProblemData(inputs, use, frac, z, y, sw)
+
+
+def mask(calibration) -> np.ndarray:
+    """(E, N) boolean: which padded slots hold measured points."""
+    N = padded_length(max(e.profile.n for e in calibration.experiments))
+    m = np.zeros((len(calibration.experiments), N), bool)
+    for i, e in enumerate(calibration.experiments):
+        m[i, : e.profile.n] = True
+    return m
+
+
+def experiment_inputs(fields: tuple[str, ...], u, data: ProblemData) -> Inputs:
+    """Inputs of every experiment (leaves (E,)) at unconstrained parameters u (traceable)."""
+    values = {f: to_physical(f, u[i]) for i, f in enumerate(fields)}
+    E = data.use_fraction.shape[0]
+    inp = data.inputs.replace(**{f: jnp.broadcast_to(v, (E,)) for f, v in values.items()})
+    if "speed" not in fields:
+        by_fraction = data.fraction * jnp.sqrt(inp.gravity / inp.radius)
+        inp = inp.replace(speed=jnp.where(data.use_fraction > 0, by_fraction, inp.speed))
+    return inp
+
+
+def _features(u, data: ProblemData, fields, settings):
+    inp = experiment_inputs(fields, u, data)
+
+    def one(x):
+        s = jaxdrum.azimuthal(x, settings)
+        return jnp.stack([s.y_mid, s.y_end, x.radius, x.length, jaxdrum.Lambda(x)]), s.status
+
+    return jax.vmap(one)(inp)
+
+
+def _residuals(feats, data: ProblemData):
+    y_mid, y_end, R, L = (feats[:, i : i + 1] for i in range(4))
+    model = jaxdrum.axial_profile(data.z, y_mid, y_end, R, L)
+    return (data.sqrt_w * (model - data.y)).ravel()
+
+
+def _evaluate(u, data: ProblemData, fields, settings):
+    feats, pullback, status = jax.vjp(lambda uu: _features(uu, data, fields, settings), u, has_aux=True)
+    n_feat = feats.size
+    (J_feat,) = jax.vmap(pullback)(jnp.eye(n_feat, dtype=feats.dtype).reshape((n_feat,) + feats.shape))
+    r = _residuals(feats, data)
+    dr_dfeat = jax.jacfwd(_residuals)(feats, data).reshape(r.size, n_feat)
+    J = dr_dfeat @ J_feat
+    (grad,) = pullback(jax.grad(lambda f: 0.5 * jnp.sum(_residuals(f, data) ** 2))(feats))
+    return {"r": r, "J": J, "grad": grad, "features": feats, "J_features": J_feat, "status": status}
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_objective(fields: tuple[str, ...], settings: SolverSettings = SolverSettings()):
+    """``evaluate(u, data) -> dict`` for these fitted fields: jit(vmap over experiments), cached.
+
+    Returns r (E*N,), J (E*N, p), grad (p,) of 0.5 |r|^2, features (E, 5) (``FEATURES``),
+    J_features (E*5, p) and status (E,) (0: ok). u is unconstrained (see ``_params``).
+    """
+    return jax.jit(functools.partial(_evaluate, fields=fields, settings=settings))
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_loss(fields: tuple[str, ...], settings: SolverSettings = SolverSettings()):
+    """``loss(U, data) -> (K,)``: 0.5 |r|^2 at K parameter vectors U (K, p), vmapped (for maps of
+    the loss landscape, e.g. the eta-omega valley); NaN where a solve fails."""
+
+    def loss(u, data):
+        feats, status = _features(u, data, fields, settings)
+        r = _residuals(feats, data)
+        return jnp.where(jnp.all(status == 0), 0.5 * jnp.sum(r * r), jnp.nan)
+
+    return jax.jit(jax.vmap(loss, in_axes=(0, None)))

@@ -1,0 +1,28 @@
+"""Writing a fit: fit.json and one PNG per experiment, all or nothing."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from jaxdrum._output import atomic_output_dir
+
+
+def write_fit(result, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
+    """Write ``fit.json`` (``FitResult.as_dict``) and, if ``figures``, ``<experiment>.png`` for each
+    experiment into ``out_dir``. Everything is written into a temporary directory first and moved
+    into place only when all of it succeeded, so an error leaves nothing behind."""
+    with atomic_output_dir(out_dir) as tmp:
+        with open(tmp / "fit.json", "w") as fh:
+            json.dump(result.as_dict(), fh, indent=2)
+        if figures:
+            import matplotlib.pyplot as plt
+
+            from ._plots import fit_figures
+
+            for name, fig in fit_figures(result).items():
+                fig.savefig(tmp / name, dpi=120)
+                plt.close(fig)
+        names = sorted(p.name for p in tmp.iterdir())
+    return [Path(out_dir) / n for n in names]

@@ -1,0 +1,62 @@
+"""Synthetic profiles: Eq. [2] from the forward model at known parameters, plus stated noise.
+
+These are for tests and examples only. They are not measurements and must never be presented as
+such (no machine-readable Chou & Lee (2009) data exist publicly).
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+import jaxdrum
+from jaxdrum import Inputs, SolverSettings
+
+from ._calibration import Calibration
+from ._objective import FEATURES, compiled_objective, pack
+from ._params import to_unconstrained
+
+
+def model_heights(inputs: list[Inputs], z: list[np.ndarray], settings: SolverSettings = SolverSettings()) -> list[np.ndarray]:
+    """Eq. [2] heights y(z) above the drum bottom (m) of each case (``Inputs`` of scalars, SI units)
+    at its axial positions z (m), from one vmapped compiled solve (``jaxdrum.compiled_simulator``)."""
+    batch = Inputs(**{f: np.array([float(getattr(x, f)) for x in inputs]) for f in jaxdrum.INPUT_FIELDS})
+    sim = jaxdrum.compiled_simulator(("azimuthal",), (), settings, 101, True)
+    out = jax.device_get(sim(batch))
+    if np.any(out["status"] != 0):
+        raise ValueError(f"model_heights: the surface solve failed for cases {np.flatnonzero(out['status'] != 0).tolist()}")
+    az = out["azimuthal"]
+    return [
+        np.asarray(jaxdrum.axial_profile(np.asarray(zi, float), az["y_mid"][i], az["y_end"][i], float(x.radius), float(x.length)))
+        for i, (x, zi) in enumerate(zip(inputs, z))
+    ]
+
+
+def synthetic_heights(inputs: list[Inputs], z: list[np.ndarray], noise: float, seed: int,
+                      settings: SolverSettings = SolverSettings()) -> list[np.ndarray]:
+    """``model_heights`` plus independent Gaussian noise of standard deviation ``noise`` (m),
+    from ``numpy.random.default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    return [y + rng.normal(0.0, noise, y.shape) for y in model_heights(inputs, z, settings)]
+
+
+def predict(calibration: Calibration, values: dict[str, float] | None = None) -> list[np.ndarray]:
+    """Eq. [2] heights (m) at every experiment's measured z, at ``values`` of the fitted parameters
+    (field names or aliases; default: the starting guesses), using the fit's own compiled objective."""
+    from ._params import canonical_parameter
+
+    cal = calibration
+    v = dict(zip(cal.parameters, cal.start))
+    for k, x in (values or {}).items():
+        v[canonical_parameter(k)] = float(x)
+    u = np.array([to_unconstrained(f, v[f]) for f in cal.parameters])
+    data = pack(cal)
+    out = jax.device_get(compiled_objective(cal.parameters, cal.settings)(u, data))
+    if np.any(out["status"] != 0):
+        raise ValueError("predict: the surface solve failed")
+    feats = np.asarray(out["features"])
+    i = {n: k for k, n in enumerate(FEATURES)}
+    return [
+        np.asarray(jaxdrum.axial_profile(e.profile.z, feats[j, i["y_mid"]], feats[j, i["y_end"]], feats[j, i["radius"]], feats[j, i["length"]]))
+        for j, e in enumerate(cal.experiments)
+    ]
