@@ -29,7 +29,6 @@ import dataclasses
 import difflib
 import os
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,7 @@ import numpy as np
 
 import jaxdrum
 from jaxdrum import InputError, Inputs, SolverSettings
-from jaxdrum._scene import INPUT_KEYS
+from jaxdrum._scene import INPUT_KEYS, read_toml
 from jaxdrum._validate import SCENE_KEY
 
 from ._params import FITTABLE, canonical_parameter, to_unconstrained
@@ -253,16 +252,7 @@ def load_calibration(path: str | os.PathLike) -> Calibration:
     """Read and validate a calibration TOML file (profiles relative to it). Raises ``InputError``
     with a one-line message naming the file (and the CSV file and line for data problems)."""
     p = Path(path)
-    try:
-        text = p.read_bytes()
-    except OSError as err:
-        raise InputError(f"{p}: cannot read calibration file ({err.strerror or err})") from None
-    try:
-        data: dict[str, Any] = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(f"{p}: not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"{p}: invalid TOML: {err}") from None
+    data: dict[str, Any] = read_toml(p, "calibration")
     try:
         return parse_calibration(data, base_dir=p.parent, source=str(p))
     except ProfileError as err:

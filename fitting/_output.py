@@ -6,7 +6,7 @@ import json
 import os
 from pathlib import Path
 
-from jaxdrum._output import atomic_output_dir
+from jaxdrum._output import atomic_output_dir, save_figures
 
 
 def write_fit(result, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
@@ -17,12 +17,8 @@ def write_fit(result, out_dir: str | os.PathLike, figures: bool = True) -> list[
         with open(tmp / "fit.json", "w") as fh:
             json.dump(result.as_dict(), fh, indent=2)
         if figures:
-            import matplotlib.pyplot as plt
-
             from ._plots import fit_figures
 
-            for name, fig in fit_figures(result).items():
-                fig.savefig(tmp / name, dpi=120)
-                plt.close(fig)
+            save_figures(fit_figures(result), tmp)
         names = sorted(p.name for p in tmp.iterdir())
     return [Path(out_dir) / n for n in names]

@@ -81,6 +81,15 @@ def atomic_output_dir(out_dir: str | os.PathLike):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def save_figures(figures: dict, directory: Path, dpi: int = 120) -> None:
+    """Save ``{file name: matplotlib Figure}`` as PNGs into ``directory`` and close them."""
+    import matplotlib.pyplot as plt
+
+    for name, fig in figures.items():
+        fig.savefig(directory / name, dpi=dpi)
+        plt.close(fig)
+
+
 def write_results(results: Results, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
     """Write results.json, results.csv, results.nc (sweeps only) and (optionally) PNG figures into ``out_dir``."""
     with atomic_output_dir(out_dir) as tmp:
@@ -94,10 +103,6 @@ def write_results(results: Results, out_dir: str | os.PathLike, figures: bool = 
         if figures:
             from ._plots import scene_figures
 
-            for name, fig in scene_figures(results).items():
-                fig.savefig(tmp / name, dpi=120)
-                import matplotlib.pyplot as plt
-
-                plt.close(fig)
+            save_figures(scene_figures(results), tmp)
         names = sorted(p.name for p in tmp.iterdir())
     return [Path(out_dir) / n for n in names]

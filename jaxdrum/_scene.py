@@ -356,26 +356,32 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
     return scene
 
 
+def read_toml(path: str | os.PathLike, what: str = "scene") -> dict:
+    """Parse a TOML file; any problem (missing, unreadable, not UTF-8, invalid TOML) raises
+    ``InputError`` with one line naming the file."""
+    p = Path(path)
+    try:
+        text = p.read_bytes()
+    except OSError as err:
+        raise InputError(f"{p}: cannot read {what} file ({err.strerror or err})") from None
+    try:
+        return tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"{p}: invalid TOML: {err}") from None
+
+
 def load_scene(path: str | os.PathLike | None = None, *, extra_tables: tuple[str, ...] = ()) -> Scene:
     """Read and validate a scene TOML file; ``None`` gives Table I. Raises ``InputError``
     (prefixed with the file name) for an unreadable file, invalid TOML or any bad value."""
     if path is None:
         return parse_scene({}, extra_tables=extra_tables)
-    p = Path(path)
+    data = read_toml(path)
     try:
-        text = p.read_bytes()
-    except OSError as err:
-        raise InputError(f"{p}: cannot read scene file ({err.strerror or err})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError as err:
-        raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"{p}: invalid TOML: {err}") from None
-    try:
-        return parse_scene(data, source=str(p), extra_tables=extra_tables)
+        return parse_scene(data, source=str(path), extra_tables=extra_tables)
     except InputError as err:
-        raise InputError(f"{p}: {err}") from None
+        raise InputError(f"{Path(path)}: {err}") from None
 
 
 def resolved_scene(scene: Scene) -> dict:
