@@ -238,7 +238,7 @@ def _parse_simulate(table: Mapping) -> dict:
         changes["solver"] = _choice("simulate.solver", table["solver"], tuple(_SOLVERS))
     if "n_steps" in table:
         n = table["n_steps"]
-        changes["n_steps"] = None if n == "adaptive" else _integer("simulate.n_steps", n, 1, 100000, ' or "adaptive"')
+        changes["n_steps"] = None if n == "adaptive" else _integer("simulate.n_steps", n, 2, 100000, ' or "adaptive"')
     if "rtol" in table:
         r = number("simulate.rtol", table["rtol"])
         if not (1e-14 <= r < 1):

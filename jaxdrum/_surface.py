@@ -2,35 +2,73 @@
 
 Formulation (dimensionless, lengths in units of the drum radius R)
 -----------------------------------------------------------------
-The surface is shot from its inflection point, the point closest to the drum axis. Its one
+The surface is shot from its inflection point, the point closest to the drum axis. Its only
 shooting unknown is the signed distance ``d`` of that point from the axis (d > 0: above-left of
-the axis, fill > 1/2). There the radius vector is normal to the surface, so the point and its
-tangent angle follow from ``d`` alone. From it two branches are integrated with diffrax, forward
-to the shoulder (``end``) and backward to the toe (``start``), in a generalised arc length
-xi, d sigma / d xi = 1 / sqrt(1 + (ell kappa)^2), rescaled to [0, 1] by each branch's length
-S_+ and S_-. Generalised arc length puts steps where the tangent turns: a nearly vertical
-middle (small Lambda) and a thin turning layer near the shell both stay resolved with a fixed
-number of steps, and a flat surface (large Lambda) reduces to plain arc length.
+the axis, fill > 1/2); there the radius vector is normal to the surface, so the point and its
+slope follow from ``d`` alone. Two branches, forward to the shoulder (``end``) and backward to the
+toe (``start``), are integrated together in one diffrax solve each over two segments:
 
-The three unknowns u = (d, S_+, S_-) satisfy three conditions: both branches end on the shell
-(x^2 + y^2 = 1) and the bed area (circular arc plus Green's line integral along the curve, an
-extra ODE state) equals the fill fraction alpha. optimistix Newton solves this 3x3 system from
-the straight-chord initial guess. No terminal events and a fixed step count mean every lane of a
-vmapped batch takes the same steps.
+1. **arc length** sigma over a fixed fraction (``arc_fraction``) of the half chord
+   sqrt(1 - d^2): smooth through the inflection point, where the curvature vanishes;
+2. **lambda = rho + ell * (theta_A - theta)**, with rho = sqrt(r^2 - d^2) and theta the tangent
+   angle. rho and theta are both monotone along a branch (the slope of Eq. [3] depends on the
+   distance r to the axis only, and r grows away from the inflection point), and both reach a
+   known value on the shell (rho = sqrt(1 - d^2), theta = atan(mu)), so the branch ends on the
+   shell at a *known* lambda: no branch length is unknown, there are no events, and every lane
+   of a vmapped batch takes the same steps. rho spreads the steps along a nearly straight surface
+   (large Lambda, or the nearly vertical middle at small Lambda), ell * theta puts them where the
+   tangent turns (the thin layer near the shell at small Lambda). The segment 1 / segment 2 split
+   matters: lambda alone, from the inflection point, loses orders of accuracy there (rho is not
+   a smooth function of the state where the curve is tangent to the circle r = |d|).
+
+The state of each branch is (x, y, s, A): position, slope s = dY/dx and Green's area integral
+A = int (x dy - y dx). Carrying s as a state replaces the closed-form cubic root of Eq. [3]
+(``_slope.slope_from_rhs``: an asinh and a sinh per evaluation) by a rational right-hand side,
+ds/dsigma = -2 (P . T) / (Lambda (3 s^2 - 2 mu s + 1)), obtained by differentiating Eq. [3]
+along the curve; Lambda (s - mu)(1 + s^2) - (1 - r^2) is an exact invariant of these equations,
+so s stays on Eq. [3] to the integration error.
+
+Root find and error estimate
+----------------------------
+The fill fraction alpha (bed area / pi) is met by a scalar root find on ``d`` from the
+straight-chord guess, in two stages: optimistix Newton on a coarse scheme (a third of the steps)
+to |step| < 3e-5, its derivative coming with the residual from one forward-mode pass (a
+custom_jvp makes ``jax.linearize`` reuse it instead of re-running the ODE solve), then the chord
+method on the full scheme with that coarse slope (accurate to the coarse discretisation error,
+so each step gains about five digits). It stops once the step in ``d`` is below ``newton_atol``
+(1e-7) and extrapolates the features to the final ``d`` with the slope in hand, leaving errors of
+order 1e-7 times the slope error. The error of a lane is estimated by re-evaluating its features
+at the final ``d`` with a quarter fewer steps (including the shift of ``d`` the fill
+discrepancy implies): that is the error of the coarser solve, so it bounds the returned one
+(by (n / m)^5 ~ 4 for the default Tsit5 at n = 24, m = 18). The end-point
+residual |r^2 - 1| (the exact curve ends on the shell) is not enough on its own: where a branch
+leaves the shell at a grazing angle an error along the curve barely changes r.
+
+Hard lanes (fallback tiers)
+---------------------------
+A lane whose error estimate exceeds ``tol`` (or that did not converge) is re-solved with three
+times the steps (tier 1, same explicit scheme), and if that fails too, with an adaptive L-stable
+implicit scheme (tier 2, ``fallback_solver``, Kvaerno5 PID-controlled to ``fallback_rtol``). Tier
+2 is for small Lambda, where a surface can run along the shell inside a layer of thickness
+~Lambda before it leaves it (it *hugs* the shell); that slow manifold attracts neighbouring
+curves at a rate ~2/Lambda per unit length, so the problem is stiff there and an explicit scheme
+with few steps is unstable. Each tier sits in a ``lax.while_loop`` that runs while some lane still
+needs it: a batch without hard lanes never runs it, and under vmap a hard lane never changes the
+results of the others (every output is selected per lane). A batch *with* a hard lane pays the
+tier for all its lanes (vmap runs lanes in lockstep), so sweeps should group hard cases.
 
 Derivatives
 -----------
-The solve is wrapped in a ``jax.custom_jvp`` built on the implicit function theorem: with
-H(u, p) = (F(u, p), G(u, p)), F the three conditions and G the features, the rule
-materialises dH/du and dH/dp by forward mode through diffrax (``ForwardMode`` adjoint) at the
-solution and returns du = -(F_u^-1 F_p) dp, dG = G_u du + G_p dp. Its tangent part is a
-matrix product, so JAX transposes it and reverse mode (``jax.grad``) works too.
+The solve is wrapped in a ``jax.custom_jvp`` built on the implicit function theorem: with G(d, p)
+the features of the curve shot from ``d`` and F = G_fill - alpha, dd/dp = -F_p / F_d and
+dG/dp = G_d dd/dp + G_p, all from one ``jacfwd`` of G at the solution (with the discretisation
+the lane used). The tangent is a matrix product, so JAX transposes it and ``jax.grad`` works too.
+Lanes that are invalid or did not converge get zero tangents (their status says why).
 """
 
 from __future__ import annotations
 
 import functools
-from typing import Literal
 
 import diffrax as dfx
 import equinox as eqx
@@ -39,8 +77,9 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ._slope import surface_slope, tangent_and_curvature
+from ._slope import slope_from_rhs
 
+#: Runge-Kutta schemes of the fixed-step (or adaptive) primary solve.
 _SOLVERS = {
     "euler": dfx.Euler,
     "heun": dfx.Heun,
@@ -50,58 +89,88 @@ _SOLVERS = {
     "tsit5": dfx.Tsit5,
     "dopri5": dfx.Dopri5,
     "dopri8": dfx.Dopri8,
+    "kvaerno3": dfx.Kvaerno3,
+    "kvaerno5": dfx.Kvaerno5,
 }
+_IMPLICIT = ("kvaerno3", "kvaerno5")
 
 #: Status codes of a solve (``AzimuthalSurface.status``).
 STATUS_OK = 0
 STATUS_NOT_CONVERGED = 1
 STATUS_INVALID_INPUT = 2
 STATUS_NON_FINITE = 3
+STATUS_INACCURATE = 4
 STATUS_NAMES = {
     STATUS_OK: "ok",
     STATUS_NOT_CONVERGED: "not_converged",
     STATUS_INVALID_INPUT: "invalid_input",
     STATUS_NON_FINITE: "non_finite",
+    STATUS_INACCURATE: "inaccurate",
 }
 
 _MU_MAX = float(np.sqrt(3.0))
+_SIGN = np.array([1.0, -1.0])  # forward (to the shoulder), backward (to the toe)
+# indices into the feature vector G
+_FILL, _SHELL, _LEN = 6, slice(7, 9), slice(9, 11)
 
 
 class SolverSettings(eqx.Module):
     """Numerical settings of the shooting solve (all static: each distinct value compiles once).
 
     Attributes:
-        solver: diffrax Runge-Kutta scheme, one of ``euler, heun, midpoint, ralston, bosh3,
-            tsit5, dopri5, dopri8``.
-        n_steps: fixed steps per branch (ConstantStepSize); ``None`` selects adaptive stepping.
-        rtol, atol: tolerances of the PID controller when ``n_steps`` is None (dimensionless).
-        newton_rtol, newton_atol: optimistix Newton tolerances on the shooting unknowns and the
-            three conditions (dimensionless; the fill residual ends far below 1e-12).
-        max_newton: Newton iteration cap; lanes that hit it report ``not_converged``.
-        ell: length scale of the generalised arc length (units of R); 0 gives plain arc length.
+        solver: diffrax scheme of the primary solve, one of ``euler, heun, midpoint, ralston,
+            bosh3, tsit5, dopri5, dopri8`` (explicit) or ``kvaerno3, kvaerno5`` (implicit).
+        n_steps: fixed steps per branch (ConstantStepSize), split one third on the arc-length
+            segment, two thirds on the lambda segment (at least 2); ``None`` selects adaptive
+            stepping (PID controller with ``rtol``, ``atol``).
+        rtol, atol: tolerances of the adaptive primary solve (dimensionless).
+        tol: largest accepted error estimate (units of R, see ``AzimuthalSurface.error``); a lane
+            above it is re-solved by the fallback, and a fallback lane above it is ``inaccurate``.
+        newton_rtol, newton_atol: optimistix Newton tolerances on ``d`` and on the fill residual;
+            with newton_atol = 1e-7 the remaining fill residual is below ~1e-13.
+        max_newton: iteration cap of each root-find stage; the implicit tier gets ``3 * max_newton``.
+        fallback: re-solve lanes whose error estimate exceeds ``tol`` (or that did not converge):
+            tier 1 with three times the steps, tier 2 with the adaptive implicit scheme.
+        fallback_solver: diffrax scheme of tier 2 (``kvaerno5``: L-stable, for the stiff layer
+            along the shell at small Lambda).
+        fallback_rtol: PID tolerance of tier 2 (atol = fallback_rtol / 100).
+        max_steps: step cap of each adaptive segment.
+        ell: weight of the tangent angle in the lambda variable (units of R per radian).
+        arc_fraction: length of the arc-length segment as a fraction of the half chord.
     """
 
-    solver: str = eqx.field(static=True, default="dopri8")
-    n_steps: int | None = eqx.field(static=True, default=48)
+    solver: str = eqx.field(static=True, default="tsit5")
+    n_steps: int | None = eqx.field(static=True, default=24)
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-12)
-    newton_rtol: float = eqx.field(static=True, default=1e-12)
-    newton_atol: float = eqx.field(static=True, default=1e-13)
-    max_newton: int = eqx.field(static=True, default=40)
+    tol: float = eqx.field(static=True, default=1e-8)
+    newton_rtol: float = eqx.field(static=True, default=1e-9)
+    newton_atol: float = eqx.field(static=True, default=1e-7)
+    max_newton: int = eqx.field(static=True, default=8)
+    fallback: bool = eqx.field(static=True, default=True)
+    fallback_solver: str = eqx.field(static=True, default="kvaerno5")
+    fallback_rtol: float = eqx.field(static=True, default=1e-11)
+    max_steps: int = eqx.field(static=True, default=4096)
     ell: float = eqx.field(static=True, default=1.0)
+    arc_fraction: float = eqx.field(static=True, default=0.4)
 
     def __check_init__(self):
-        if self.solver not in _SOLVERS:
-            raise ValueError(f"solver = {self.solver!r} is not known: use one of {sorted(_SOLVERS)}")
-        if self.n_steps is not None and not (isinstance(self.n_steps, int) and self.n_steps >= 1):
-            raise ValueError(f"n_steps = {self.n_steps!r} must be a positive integer or None (adaptive)")
-        for name in ("rtol", "atol", "newton_rtol", "newton_atol"):
+        for name in ("solver", "fallback_solver"):
+            if getattr(self, name) not in _SOLVERS:
+                raise ValueError(f"{name} = {getattr(self, name)!r} is not known: use one of {sorted(_SOLVERS)}")
+        if self.n_steps is not None and not (isinstance(self.n_steps, int) and self.n_steps >= 2):
+            raise ValueError(f"n_steps = {self.n_steps!r} must be an integer >= 2 or None (adaptive)")
+        for name in ("rtol", "atol", "tol", "newton_rtol", "newton_atol", "fallback_rtol"):
             if not (0.0 < getattr(self, name) < 1.0):
                 raise ValueError(f"{name} = {getattr(self, name)!r} must be in (0, 1)")
         if self.max_newton < 1:
             raise ValueError(f"max_newton = {self.max_newton!r} must be >= 1")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps = {self.max_steps!r} must be >= 1")
         if self.ell < 0:
             raise ValueError(f"ell = {self.ell!r} must be >= 0")
+        if not (0.0 < self.arc_fraction < 0.5):
+            raise ValueError(f"arc_fraction = {self.arc_fraction!r} must be in (0, 0.5)")
 
 
 class AzimuthalSurface(eqx.Module):
@@ -113,9 +182,15 @@ class AzimuthalSurface(eqx.Module):
         x_start, y_start: toe, where the surface enters the shell (lower left).
         fill: fill fraction of the solved surface (dimensionless; equals the input to ~1e-14).
         inflection_distance: signed distance of the inflection point from the axis.
-        branch_lengths: generalised arc lengths (S_+, S_-) of the two branches.
-        newton_steps: Newton iterations taken (int).
-        status: 0 ok, 1 not converged, 2 invalid input, 3 non-finite (int; see ``STATUS_NAMES``).
+        branch_lengths: generalised lengths (sigma_A + lambda_B) of the two branches.
+        newton_steps: Newton iterations taken, fallback included (int).
+        status: 0 ok, 1 not converged, 2 invalid input, 3 non-finite, 4 inaccurate (end-point
+            residual above ``tol`` even after the fallback) (int; see ``STATUS_NAMES``).
+        fallback: the tier that solved the lane (int): 0 the primary fixed-step solve, 1 the same
+            scheme with three times the steps, 2 the adaptive implicit fallback.
+        error: estimated error of the point coordinates (units of R; metres once scaled): the
+            difference from a solve with a quarter fewer fixed steps (d-shift included) and the
+            end-point residual max |r^2 - 1|; for tier-2 (adaptive) lanes the residual alone.
     """
 
     x_mid: jax.Array
@@ -129,55 +204,175 @@ class AzimuthalSurface(eqx.Module):
     branch_lengths: jax.Array
     newton_steps: jax.Array
     status: jax.Array
+    fallback: jax.Array
+    error: jax.Array
 
     def scaled(self, R) -> "AzimuthalSurface":
         """Lengths multiplied by R (m); dimensionless fields unchanged."""
         return AzimuthalSurface(
             self.x_mid * R, self.y_mid * R, self.x_end * R, self.y_end * R,
             self.x_start * R, self.y_start * R, self.fill, self.inflection_distance * R,
-            self.branch_lengths * R, self.newton_steps, self.status,
+            self.branch_lengths * R, self.newton_steps, self.status, self.fallback, self.error * R,
         )
 
 
-# --------------------------------------------------------------------------- integration
-def _vector_field(t, state, args):
-    Lambda, mu, length, ell = args
-    x, y, _ = state
-    cos, sin, kappa = tangent_and_curvature(x, y, Lambda, mu)
-    speed = length / jnp.sqrt(1.0 + (ell * kappa) ** 2)
-    dx = speed * cos
-    dy = speed * sin
-    return jnp.stack([dx, dy, x * dy - y * dx])
+# --------------------------------------------------------------------------- vector fields
+def _rates(S, Lam, mu):
+    """Direction of travel, radial speed P.T and ds/dsigma of both branches, S of shape (2, 4)."""
+    x, y, s = S[:, 0], S[:, 1], S[:, 2]
+    c2 = 1.0 / (1.0 + s * s)
+    c = jnp.sqrt(c2)
+    cos, sin = _SIGN * c, _SIGN * (s * c)
+    pt = x * cos + y * sin  # > 0: r grows along both branches
+    q = 3.0 * s * s - 2.0 * mu * s + 1.0  # > 0 for mu < sqrt(3)
+    ds = -2.0 * pt / (Lam * q)
+    return x, y, cos, sin, pt, c2, q, ds
 
 
-_TERM = dfx.ODETerm(_vector_field)
+def _stack(x, y, cos, sin, ds, speed):
+    dx, dy = cos * speed, sin * speed
+    return jnp.stack([dx, dy, ds * speed, x * dy - y * dx], axis=1)
 
 
-def _integrate(p0, length, Lambda, mu, settings: SolverSettings, saveat=None):
-    """Integrate one branch from p0 over xi in [0, 1]; returns (x, y, Green integral) at the end."""
-    if settings.n_steps is None:
-        controller = dfx.PIDController(rtol=settings.rtol, atol=settings.atol)
-        dt0, max_steps = None, 16384
+def _field_arc(t, S, args):
+    """Segment 1: d/dt over t in [0, 1], sigma = t * sigma_A."""
+    Lam, mu, sigma_A = args
+    x, y, cos, sin, pt, c2, q, ds = _rates(S, Lam, mu)
+    return _stack(x, y, cos, sin, ds, sigma_A)
+
+
+def _field_lambda(t, S, args):
+    """Segment 2: d/dt over t in [0, 1], lambda = t * lambda_B; d lambda/d sigma = P.T/rho + ell |kappa|."""
+    Lam, mu, d2, lam_B, ell = args
+    x, y, cos, sin, pt, c2, q, ds = _rates(S, Lam, mu)
+    rho = jnp.sqrt(jnp.maximum(x * x + y * y - d2, 1e-300))
+    dlam = pt / rho + ell * 2.0 * pt * c2 / (Lam * q)
+    return _stack(x, y, cos, sin, ds, lam_B / dlam)
+
+
+class _LaneIsolatedTerm(dfx.ODETerm):
+    """An ODETerm that switches off diffrax's first-same-as-last (FSAL) reuse, for adaptive solves.
+
+    Under vmap diffrax re-evaluates the first stage of *every* lane while *any* lane is still on
+    its first step (``unvmap_any(first_step | made_jump)`` in ``AbstractRungeKutta.step``); with
+    adaptive steps a lane whose first step was rejected is out of step with the others, and the
+    re-evaluated stage differs from the reused one in the last bits, so a lane's result moved by
+    ~1e-16 R with its neighbours (measured with Kvaerno5 on the stress grid). Declaring the vector
+    field "expensive" makes diffrax skip FSAL (one more evaluation per step), and lanes stay
+    bit-identical whatever their neighbours. Fixed-step solves keep FSAL: their lanes step in sync.
+    """
+
+    def is_vf_expensive(self, t0, t1, y, args) -> bool:
+        return True
+
+
+_TERM_ARC = dfx.ODETerm(_field_arc)
+_TERM_LAMBDA = dfx.ODETerm(_field_lambda)
+_TERM_ARC_ISOLATED = _LaneIsolatedTerm(_field_arc)
+_TERM_LAMBDA_ISOLATED = _LaneIsolatedTerm(_field_lambda)
+
+
+def _solver(name: str):
+    if name in _IMPLICIT:
+        # Newton per stage; the tolerances are on the stage equations, not the solution: tighter
+        # ones cannot be met in float64 where the layer is stiff, and every failure rejects a step
+        return _SOLVERS[name](root_finder=optx.Newton(rtol=1e-5, atol=1e-9))
+    return _SOLVERS[name]()
+
+
+def _integrate(term, y0, args, solver: str, n_steps, rtol, atol, max_steps, saveat=None):
+    if n_steps is None:
+        controller, dt0, cap = dfx.PIDController(rtol=rtol, atol=atol), None, max_steps
     else:
-        controller = dfx.ConstantStepSize()
-        dt0, max_steps = 1.0 / settings.n_steps, settings.n_steps
-    y0 = jnp.concatenate([p0, jnp.zeros(1, p0.dtype)])
+        controller, dt0, cap = dfx.ConstantStepSize(), 1.0 / n_steps, n_steps
     sol = dfx.diffeqsolve(
-        _TERM, _SOLVERS[settings.solver](), 0.0, 1.0, dt0, y0,
-        args=(Lambda, mu, length, settings.ell),
-        stepsize_controller=controller,
-        saveat=saveat if saveat is not None else dfx.SaveAt(t1=True),
-        max_steps=max_steps, throw=False, adjoint=dfx.ForwardMode(),
+        term, _solver(solver), 0.0, 1.0, dt0, y0, args=args, stepsize_controller=controller,
+        saveat=saveat if saveat is not None else dfx.SaveAt(t1=True), max_steps=cap,
+        throw=False, adjoint=dfx.ForwardMode(),
     )
-    return sol.ys if saveat is not None else sol.ys[-1]
+    return (sol.ys if saveat is not None else sol.ys[-1]), sol.result == dfx.RESULTS.successful
+
+
+class _Scheme(eqx.Module):
+    """How one shot is integrated: the primary (fixed-step) or the fallback (adaptive) scheme."""
+
+    solver: str = eqx.field(static=True)
+    n_arc: int | None = eqx.field(static=True)
+    n_lambda: int | None = eqx.field(static=True)
+    rtol: float = eqx.field(static=True)
+    atol: float = eqx.field(static=True)
+    max_steps: int = eqx.field(static=True)
+    ell: float = eqx.field(static=True)
+    arc_fraction: float = eqx.field(static=True)
+
+
+def _fixed(settings: SolverSettings, n: int | None) -> _Scheme:
+    """The primary scheme with n fixed steps per branch (one third on the arc-length segment)."""
+    n_arc = None if n is None else max(1, n // 3)
+    return _Scheme(settings.solver, n_arc, None if n is None else n - n_arc, settings.rtol, settings.atol,
+                   settings.max_steps, settings.ell, settings.arc_fraction)
+
+
+def _primary(settings: SolverSettings) -> _Scheme:
+    return _fixed(settings, settings.n_steps)
+
+
+def _coarse(settings: SolverSettings) -> _Scheme | None:
+    """Scheme of the first Newton stage (a third of the steps), None for adaptive solves."""
+    return None if settings.n_steps is None else _fixed(settings, max(2, settings.n_steps // 3))
+
+
+def _check(settings: SolverSettings, n: int | None) -> _Scheme | None:
+    """The scheme with n - max(1, n // 4) steps whose features, compared with those of n steps at
+    the same d, estimate the error (None for adaptive solves)."""
+    return None if n is None else _fixed(settings, max(2, n - max(1, n // 4)))
+
+
+def _refined(settings: SolverSettings) -> int | None:
+    """Step count of the second tier: three times the primary one."""
+    return None if settings.n_steps is None else 3 * settings.n_steps
+
+
+def _fallback(settings: SolverSettings) -> _Scheme:
+    return _Scheme(settings.fallback_solver, None, None, settings.fallback_rtol, settings.fallback_rtol * 1e-2,
+                   settings.max_steps, settings.ell, settings.arc_fraction)
 
 
 def inflection_point(d, Lambda, mu):
     """Inflection point (x, y) and tangent angle for signed axis distance d (units of R)."""
-    s0 = surface_slope(0.0, d, Lambda, mu)  # the slope depends on the distance to the axis only
+    s0 = slope_from_rhs((1.0 - d * d) / Lambda, mu)  # the slope depends on the distance to the axis only
     cos = 1.0 / jnp.sqrt(1.0 + s0 * s0)
     sin = s0 * cos
     return jnp.stack([-d * sin, d * cos]), jnp.arctan(s0)
+
+
+def _shoot(d, Lam, mu, scheme: _Scheme, n_save=None):
+    """Integrate both branches from the inflection point at distance d.
+
+    Returns the end states (2, 4) (or, with ``n_save``, the sampled curve points of each segment),
+    the inflection point, the two generalised branch lengths and whether diffrax succeeded.
+    """
+    s0 = slope_from_rhs((1.0 - d * d) / Lam, mu)
+    c0 = 1.0 / jnp.sqrt(1.0 + s0 * s0)
+    p0 = jnp.stack([-d * s0 * c0, d * c0])
+    y0 = jnp.stack([jnp.stack([p0[0], p0[1], s0, jnp.zeros_like(s0)])] * 2)
+    half = jnp.sqrt(jnp.maximum(1.0 - d * d, 0.0))
+    sigma_A = scheme.arc_fraction * half
+    save_a = save_b = None
+    if n_save is not None:
+        save_a = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[0]))
+        save_b = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[1]))
+    adaptive = scheme.n_arc is None
+    SA, ok_a = _integrate(_TERM_ARC_ISOLATED if adaptive else _TERM_ARC, y0, (Lam, mu, sigma_A), scheme.solver, scheme.n_arc,
+                          scheme.rtol, scheme.atol, scheme.max_steps, save_a)
+    SA_end = SA if n_save is None else SA[-1]
+    rho_A = jnp.sqrt(jnp.maximum(SA_end[:, 0] ** 2 + SA_end[:, 1] ** 2 - d * d, 0.0))
+    lam_B = (half - rho_A) + scheme.ell * (jnp.arctan(SA_end[:, 2]) - jnp.arctan(mu))
+    SB, ok_b = _integrate(_TERM_LAMBDA_ISOLATED if adaptive else _TERM_LAMBDA, SA_end, (Lam, mu, d * d, lam_B, scheme.ell), scheme.solver,
+                          scheme.n_lambda, scheme.rtol, scheme.atol, scheme.max_steps, save_b)
+    if n_save is not None:
+        return SA, SB
+    return SB, p0, sigma_A + lam_B, ok_a & ok_b
 
 
 def _angle_toe_to_shoulder(start, end):
@@ -187,22 +382,106 @@ def _angle_toe_to_shoulder(start, end):
     return jnp.pi + jnp.arctan2(cross, dot)
 
 
-def _conditions_and_features(u, p, settings: SolverSettings):
-    """H(u, p): the three shooting conditions, then (x_mid, y_mid, x_end, y_end, x_start, y_start, fill)."""
-    Lambda, mu, alpha = p[0], p[1], p[2]
-    d, s_plus, s_minus = u[0], u[1], u[2]
-    p0, _ = inflection_point(d, Lambda, mu)
-    end = _integrate(p0, s_plus, Lambda, mu, settings)
-    start = _integrate(p0, -s_minus, Lambda, mu, settings)
+def _features(d, Lam, mu, scheme: _Scheme):
+    """G(d; Lambda, mu): (x_mid, y_mid, x_end, y_end, x_start, y_start, fill, r_end^2 - 1,
+    r_start^2 - 1, length_end, length_start) of the curve shot from d, and diffrax's success."""
+    E, p0, lengths, ok = _shoot(d, Lam, mu, scheme)
+    end, start = E[0], E[1]
     # bed = circular arc toe -> shoulder (ccw) closed by the curve traversed shoulder -> toe
-    fill = 0.5 * (_angle_toe_to_shoulder(start, end) - (end[2] - start[2])) / jnp.pi
-    conditions = jnp.stack([
-        end[0] ** 2 + end[1] ** 2 - 1.0,
-        start[0] ** 2 + start[1] ** 2 - 1.0,
-        fill - alpha,
+    fill = 0.5 * (_angle_toe_to_shoulder(start, end) - (end[3] - start[3])) / jnp.pi
+    G = jnp.stack([
+        p0[0], p0[1], end[0], end[1], start[0], start[1], fill,
+        end[0] ** 2 + end[1] ** 2 - 1.0, start[0] ** 2 + start[1] ** 2 - 1.0, lengths[0], lengths[1],
     ])
-    features = jnp.stack([p0[0], p0[1], end[0], end[1], start[0], start[1], fill])
-    return conditions, features
+    return G, ok
+
+
+def _residual_fn(scheme: _Scheme):
+    """fn(d, p) -> (fill(d) - alpha, (d, G, dG/dd)), with a JVP rule that evaluates G and its
+    d-derivative in one forward-mode pass, so that ``jax.linearize`` (inside optimistix Newton)
+    does not re-run the ODE solve to apply the linearisation."""
+
+    @jax.custom_jvp
+    def fn(d, p):
+        G, _ = _features(d, p[0], p[1], scheme)
+        return G[_FILL] - p[2], (d, G, jnp.zeros_like(G))
+
+    @fn.defjvp
+    def fn_jvp(primals, tangents):
+        (d, p), (dd, _) = primals, tangents
+        G, dG = jax.jvp(lambda x: _features(x, p[0], p[1], scheme)[0], (d,), (jnp.ones_like(d),))
+        out = (G[_FILL] - p[2], (d, G, dG))
+        zero = jnp.zeros_like(G)
+        return out, (dG[_FILL] * dd, (jnp.zeros_like(d), zero, zero))
+
+    return fn
+
+
+def _frozen_fn(scheme: _Scheme):
+    """fn(d, (p, slope)) -> (fill(d) - alpha, (d, G)) whose derivative is the frozen ``slope``:
+    Newton on it is the chord method, one primal solve per iteration."""
+
+    @jax.custom_jvp
+    def fn(d, args):
+        p, _ = args
+        G, _ = _features(d, p[0], p[1], scheme)
+        return G[_FILL] - p[2], (d, G)
+
+    @fn.defjvp
+    def fn_jvp(primals, tangents):
+        (d, args), (dd, _) = primals, tangents
+        out = fn(d, args)
+        return out, (args[1] * dd, (jnp.zeros_like(d), jnp.zeros_like(out[1][1])))
+
+    return fn
+
+
+def _bounds(d0):
+    bound = 1.0 - 1e-12
+    return dict(lower=jnp.asarray(-bound, d0.dtype), upper=jnp.asarray(bound, d0.dtype))
+
+
+def _newton(p, d0, scheme: _Scheme, settings: SolverSettings, max_steps: int, atol=None):
+    """Newton on d; returns (d, G extrapolated to d, dG/dd, iterations, converged)."""
+    atol = settings.newton_atol if atol is None else atol
+    sol = optx.root_find(
+        _residual_fn(scheme), optx.Newton(settings.newton_rtol, atol), d0, args=p,
+        has_aux=True, max_steps=max_steps, throw=False, options=_bounds(d0),
+    )
+    d = sol.value
+    d_k, G_k, dG_k = sol.aux
+    G = G_k + dG_k * (d - d_k)  # second-order accurate: |d - d_k| < newton_atol
+    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
+    converged = (sol.result == optx.RESULTS.successful) & finite & (jnp.abs(G_k[_FILL] - p[2]) <= 2 * atol)
+    return d, G, dG_k, sol.stats["num_steps"], converged
+
+
+def _two_stage(p, d0, settings: SolverSettings):
+    """The primary fixed-step root find: Newton on the coarse scheme (a third of the steps) to
+    |step| < 3e-5, then the chord method on the primary scheme with the coarse slope, which is
+    accurate to the coarse discretisation error, so each chord step gains some five digits.
+    Measured on 256 regular cases (n_steps = 9): two or three Newton steps with their
+    forward-mode derivative (2.2x a primal solve each) become two cheap coarse Newton steps and
+    two primal solves. Returns (d, G, dG/dd, iterations, converged)."""
+    coarse = _coarse(settings)
+    if coarse is None:
+        return _newton(p, d0, _primary(settings), settings, settings.max_newton)
+    d_c, G_c, dG_c, n_c, conv_c = _newton(p, d0, coarse, settings, settings.max_newton, atol=3e-5)
+    slope_chord = 2.0 * jnp.sqrt(jnp.maximum(1.0 - d0 * d0, 1e-12)) / jnp.pi  # dfill/dd of a straight chord
+    use = conv_c & jnp.isfinite(dG_c[_FILL]) & (dG_c[_FILL] > 0)
+    start = jnp.where(use, d_c, d0)
+    slope = jnp.where(use, dG_c[_FILL], slope_chord)
+    sol = optx.root_find(
+        _frozen_fn(_primary(settings)), optx.Newton(settings.newton_rtol, settings.newton_atol), start,
+        args=(p, slope), has_aux=True, max_steps=settings.max_newton, throw=False, options=_bounds(d0),
+    )
+    d = sol.value
+    d_k, G_k = sol.aux
+    dG = jnp.where(use, dG_c, jnp.zeros_like(dG_c).at[_FILL].set(slope_chord))
+    G = G_k + dG * (d - d_k)
+    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
+    converged = (sol.result == optx.RESULTS.successful) & finite & (jnp.abs(G_k[_FILL] - p[2]) <= 2 * settings.newton_atol)
+    return d, G, dG, n_c + sol.stats["num_steps"], converged
 
 
 def chord_distance(alpha):
@@ -219,43 +498,100 @@ def chord_distance(alpha):
     return sol.value
 
 
-def initial_guess(p, ell):
-    """Straight-chord initial guess for u = (d, S_+, S_-): the chord of the right fill, with each
-    branch length increased by the generalised arc length of its turn (ell * delta theta)."""
-    Lambda, mu, alpha = p[0], p[1], p[2]
-    d = chord_distance(alpha)
-    _, theta0 = inflection_point(d, Lambda, mu)
-    half = jnp.sqrt(jnp.clip(1.0 - d * d, 1e-30)) + ell * (theta0 - jnp.arctan(mu))
-    return jnp.stack([d, half, half])
-
-
 def _valid(p):
     Lambda, mu, alpha = p[0], p[1], p[2]
     return (Lambda > 0) & (mu >= 0) & (mu < _MU_MAX) & (alpha > 0) & (alpha < 1) & jnp.all(jnp.isfinite(p))
 
 
-def _solve_primal(p, settings: SolverSettings):
-    valid = _valid(p)
+def _safe(p):
     # invalid lanes are solved at a harmless stand-in so that nothing non-finite is computed
-    safe_p = jnp.where(valid, p, jnp.array([1.0, 0.5, 0.5], p.dtype))
-    fn = lambda u, args: _conditions_and_features(u, args, settings)[0]
-    sol = optx.root_find(
-        fn, optx.Newton(settings.newton_rtol, settings.newton_atol), initial_guess(safe_p, settings.ell),
-        args=safe_p, max_steps=settings.max_newton, throw=False,
-    )
-    u = sol.value
-    conditions, features = _conditions_and_features(u, safe_p, settings)
-    converged = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.abs(conditions) < 1e-10)
-    finite = jnp.all(jnp.isfinite(features)) & jnp.all(jnp.isfinite(u))
+    return jnp.where(_valid(p), p, jnp.array([1.0, 0.5, 0.5], p.dtype))
+
+
+def _error_estimate(d, p, G, dG, check: _Scheme | None):
+    """Estimated error (units of R) of the six point coordinates of a fixed-step solve at d.
+
+    The end-point residual |r^2 - 1| alone misses errors along the curve where a branch leaves
+    the shell at a grazing angle, and errors in the area (hence in d) of thin beds; the difference
+    from a solve with a quarter fewer steps, including the shift of d it implies (the fill
+    discrepancy over dfill/dd), bounds both (conservatively: it is the error of the coarser solve).
+    """
+    res = jnp.max(jnp.abs(G[_SHELL]))
+    if check is None:
+        return res
+    Gc, _ = _features(d, p[0], p[1], check)
+    delta = Gc - G
+    shift = delta[_FILL] / jnp.where(dG[_FILL] == 0, 1.0, dG[_FILL])
+    return jnp.maximum(res, jnp.max(jnp.abs(delta[:6] - dG[:6] * shift)))
+
+
+def _gated(need, fn, init):
+    """``fn(init)`` where ``need``, else ``init``: a while loop that runs at most once, so that
+    under vmap it runs only if some lane needs it (a ``lax.cond`` becomes a select under vmap and
+    would run it for every batch). ``fn`` must compute from its argument only."""
+    def body(carry):
+        # the barrier keeps XLA from moving the work out of the loop (measured: without it a
+        # gated diffrax solve ran for every batch, 27 ms for 8 lanes none of which needed it)
+        return (jnp.zeros_like(carry[0]), fn(jax.lax.optimization_barrier(carry[1])))
+
+    return jax.lax.while_loop(lambda c: c[0], body, (need, init))[1]
+
+
+def _solve_primal(p, settings: SolverSettings):
+    """One lane: returns d, the features G and info = (Newton iterations, status, tier, error)."""
+    valid = _valid(p)
+    p = _safe(p)
+    d0 = chord_distance(p[2])
+    d, G, dG, n, conv = _two_stage(p, d0, settings)
+    err = _error_estimate(d, p, G, dG, _check(settings, settings.n_steps))
+    tier = jnp.zeros((), jnp.int32)
+    if settings.fallback and settings.n_steps is not None:
+        n3 = _refined(settings)
+
+        def refine(state):  # tier 1: three times the steps, same explicit scheme
+            p, d0, d, G, n, conv, err, tier = state
+            start = jnp.where(conv, d, d0)  # a diverged iterate is no guess
+            d2, G2, dG2, n2, conv2 = _newton(p, start, _fixed(settings, n3), settings, settings.max_newton)
+            err2 = _error_estimate(d2, p, G2, dG2, _check(settings, n3))
+            return p, d0, d2, G2, n + n2, conv2, err2, jnp.ones_like(tier)
+
+        state = _gated(valid & ~(conv & (err <= settings.tol)), refine, (p, d0, d, G, n, conv, err, tier))
+        _, _, d, G, n, conv, err, tier = state
+    if settings.fallback:
+        def implicit(state):  # tier 2: adaptive L-stable implicit scheme (the stiff layer)
+            p, d0, d, G, n, conv, err, tier = state
+            start = jnp.where(conv, d, d0)
+            d2, G2, _, n2, conv2 = _newton(p, start, _fallback(settings), settings, 3 * settings.max_newton)
+            return p, d0, d2, G2, n + n2, conv2, jnp.max(jnp.abs(G2[_SHELL])), jnp.full_like(tier, 2)
+
+        state = _gated(valid & ~(conv & (err <= settings.tol)), implicit, (p, d0, d, G, n, conv, err, tier))
+        _, _, d, G, n, conv, err, tier = state
+    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
     status = jnp.where(
         ~valid, STATUS_INVALID_INPUT,
-        jnp.where(~finite, STATUS_NON_FINITE, jnp.where(converged, STATUS_OK, STATUS_NOT_CONVERGED)),
+        jnp.where(~finite, STATUS_NON_FINITE,
+                  jnp.where(~conv, STATUS_NOT_CONVERGED,
+                            jnp.where(err <= settings.tol, STATUS_OK, STATUS_INACCURATE))),
     )
-    nan = jnp.full_like(features, jnp.nan)
-    features = jnp.where(valid, features, nan)
-    u = jnp.where(valid, u, jnp.full_like(u, jnp.nan))
-    info = jnp.stack([sol.stats["num_steps"].astype(p.dtype), status.astype(p.dtype)])
-    return u, features, info
+    G = jnp.where(valid, G, jnp.full_like(G, jnp.nan))
+    d = jnp.where(valid, d, jnp.nan)
+    info = jnp.stack([n.astype(p.dtype), status.astype(p.dtype), tier.astype(p.dtype), jnp.where(valid, err, jnp.nan)])
+    return d, G, info
+
+
+def _jacobian(d, p, settings: SolverSettings, tier):
+    """dG/d(d, Lambda, mu), shape (11, 3), with the scheme of the tier the lane was solved in."""
+    def jac(scheme, d, p):
+        x = jnp.stack([d, p[0], p[1]])
+        return jax.jacfwd(lambda x: _features(x[0], x[1], x[2], scheme)[0])(x)
+
+    J = jac(_primary(settings), d, p)
+    if settings.fallback and settings.n_steps is not None:
+        scheme = _fixed(settings, _refined(settings))
+        J = _gated(tier == 1, lambda c: (c[0], c[1], jac(scheme, c[0], c[1])), (d, p, J))[2]
+    if settings.fallback:
+        J = _gated(tier == 2, lambda c: (c[0], c[1], jac(_fallback(settings), c[0], c[1])), (d, p, J))[2]
+    return J
 
 
 @functools.lru_cache(maxsize=None)
@@ -267,12 +603,17 @@ def _solver_for(settings: SolverSettings):
     @solve.defjvp
     def solve_jvp(primals, tangents):
         (p,), (dp,) = primals, tangents
-        u, features, info = solve(p)
-        H = lambda uu, pp: jnp.concatenate(_conditions_and_features(uu, pp, settings))
-        H_u, H_p = jax.jacfwd(H, argnums=(0, 1))(u, p)
-        du_dp = -jnp.linalg.solve(H_u[:3], H_p[:3])  # implicit function theorem
-        dG_dp = H_u[3:] @ du_dp + H_p[3:]
-        return (u, features, info), (du_dp @ dp, dG_dp @ dp, jnp.zeros_like(info))
+        d, G, info = solve(p)
+        ok = info[1] == STATUS_OK
+        safe_p = _safe(p)
+        J = _jacobian(jnp.where(ok, d, 0.0), safe_p, settings, jnp.round(info[2]).astype(jnp.int32))
+        J = jnp.where(ok & jnp.all(jnp.isfinite(J)), J, 0.0)
+        G_d, G_p = J[:, 0], jnp.concatenate([J[:, 1:], jnp.zeros((J.shape[0], 1), J.dtype)], axis=1)
+        F_p = G_p[_FILL] - jnp.array([0.0, 0.0, 1.0], p.dtype)  # F = fill - alpha
+        F_d = jnp.where(ok, G_d[_FILL], 1.0)
+        dd_dp = -F_p / F_d  # implicit function theorem
+        dG_dp = G_d[:, None] * dd_dp[None, :] + G_p
+        return (d, G, info), (dd_dp @ dp, dG_dp @ dp, jnp.zeros_like(info))
 
     return solve
 
@@ -295,24 +636,37 @@ def solve_surface(Lambda, mu, fill, settings: SolverSettings = SolverSettings())
     """
     dtype = jnp.result_type(float)
     p = jnp.stack([jnp.asarray(Lambda, dtype), jnp.asarray(mu, dtype), jnp.asarray(fill, dtype)])
-    u, f, info = _solver_for(settings)(p)
+    d, G, info = _solver_for(settings)(p)
+    stop = jax.lax.stop_gradient
     return AzimuthalSurface(
-        x_mid=f[0], y_mid=f[1], x_end=f[2], y_end=f[3], x_start=f[4], y_start=f[5], fill=f[6],
-        inflection_distance=u[0], branch_lengths=u[1:],
-        newton_steps=jax.lax.stop_gradient(info[0]).astype(jnp.int32),
-        status=jax.lax.stop_gradient(info[1]).astype(jnp.int32),
+        x_mid=G[0], y_mid=G[1], x_end=G[2], y_end=G[3], x_start=G[4], y_start=G[5], fill=G[_FILL],
+        inflection_distance=d, branch_lengths=G[_LEN],
+        newton_steps=stop(info[0]).astype(jnp.int32), status=stop(info[1]).astype(jnp.int32),
+        fallback=stop(info[2]).astype(jnp.int32), error=stop(info[3]),
     )
 
 
 def surface_curve(Lambda, mu, fill, n_points: int = 201, settings: SolverSettings = SolverSettings()):
     """Sampled free surface from toe to shoulder, shape (n_points, 2), units of R (for plotting).
 
-    Only computed when asked for: the solve itself saves no dense output.
+    Only computed when asked for: the solve itself saves no dense output. Lanes the solve passed
+    to the fallback are re-integrated with the fallback scheme.
     """
     surf = solve_surface(Lambda, mu, fill, settings)
-    p0, _ = inflection_point(surf.inflection_distance, Lambda, mu)
     half = n_points // 2 + 1
-    ts = jnp.linspace(0.0, 1.0, half)
-    fwd = _integrate(p0, surf.branch_lengths[0], Lambda, mu, settings, dfx.SaveAt(ts=ts))[:, :2]
-    bwd = _integrate(p0, -surf.branch_lengths[1], Lambda, mu, settings, dfx.SaveAt(ts=ts))[:, :2]
-    return jnp.concatenate([bwd[::-1], fwd[1:]])[:n_points]
+    n_a = max(2, half // 3)
+    n_save = (n_a, half - n_a + 1)
+    d = jax.lax.stop_gradient(surf.inflection_distance)
+    Lam, mu = jnp.asarray(Lambda, d.dtype), jnp.asarray(mu, d.dtype)
+
+    def curve(scheme):
+        SA, SB = _shoot(d, Lam, mu, scheme, n_save)
+        branch = jnp.concatenate([SA[:, :, :2], SB[1:, :, :2]], axis=0)  # (half, 2 branches, 2)
+        return jnp.concatenate([branch[::-1, 1], branch[1:, 0]])[:n_points]
+
+    branches = [lambda: curve(_primary(settings))]
+    if settings.fallback:
+        n3 = _refined(settings)
+        branches += [lambda: curve(_fixed(settings, n3)) if n3 is not None else curve(_primary(settings)),
+                     lambda: curve(_fallback(settings))]
+    return jax.lax.switch(jnp.clip(surf.fallback, 0, len(branches) - 1), branches)

@@ -8,6 +8,7 @@ itself never imports the inverse layer.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from importlib.metadata import entry_points
@@ -53,6 +54,10 @@ def _cmd_run(args) -> int:
     from . import enable_compilation_cache, load_scene, run_scene, write_results
 
     scene = load_scene(args.scene)  # validates before anything is compiled
+    if args.accuracy is not None:
+        from ._scene import ACCURACY
+
+        scene = dataclasses.replace(scene, settings=ACCURACY[args.accuracy])
     enable_compilation_cache()
     t0 = time.perf_counter()
     results = run_scene(scene, progress=None if not args.quiet else False)
@@ -95,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scene", nargs="?", default=None, help="scene TOML file (default: Table I)")
     run.add_argument("--out", default="jaxdrum-out", help="output directory (default: ./jaxdrum-out)")
     run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    run.add_argument("--accuracy", choices=("fast", "default", "high"), default=None,
+                     help="solver preset, overriding the scene's [simulate] accuracy/solver/n_steps/rtol "
+                          "(see benchmarks/results/work_precision.md)")
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     run.set_defaults(func=_cmd_run)
     sens = sub.add_parser("sensitivity", help="Sobol indices over the [ranges] of a scene ([sobol]: samples, outputs, ...)")

@@ -61,3 +61,19 @@ mode = "grid"
     assert len(rows) == 6
     assert {"operation.critical_speed_fraction", "operation.fill", "sensitivities.V_disp.eta", "azimuthal.y_mid"} <= set(rows[0])
     assert (out / "sweep.png").exists()
+
+
+def test_accuracy_flag_overrides_the_scene(tmp_path, table1_out):
+    from jaxdrum._scene import ACCURACY
+
+    out = tmp_path / "fast"
+    assert main(["run", "--accuracy", "fast", "--no-figures", "--out", str(out), "-q"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    fast = ACCURACY["fast"]
+    assert res["scene"]["simulate"]["solver"] == fast.solver
+    assert res["scene"]["simulate"]["n_steps"] == (fast.n_steps if fast.n_steps is not None else "adaptive")
+    default = json.loads((table1_out / "results.json").read_text())
+    assert res["status"] == "ok"
+    # "fast" is accurate to ~1e-6 R (benchmarks/results/work_precision.md); R = 0.238 m
+    assert res["azimuthal"]["y_end"] == pytest.approx(default["azimuthal"]["y_end"], abs=1e-6 * 0.238)
+    assert not list(out.glob("*.png"))

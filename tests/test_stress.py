@@ -93,29 +93,10 @@ def _known(case_id: str, reason: str, checks=("converged", "finite", "fill", "re
     KNOWN_HARD.setdefault(case_id, {}).update({c: reason for c in checks})
 
 
-for _id, _st in [("L1e-05-mu0-a0.001-R1", "non_finite")]:
-    _known(_id, _NC.format(_st))
-for _id in ["L1e-05-mu0-a0.5-R1", "L1e-05-mu0.6-a0.25-R1"]:
-    # not converged, yet the fill is met and the features are within 2e-8..6e-8 R
-    _known(_id, _NC.format("not_converged") + "; fill met, features 2e-8..6e-8 R off", ("converged", "reference", "gradient"))
-for _id in ["L1e-05-mu1.732-a0.999-R10", "L1e-05-mu0.8-a0.999-R1", "L1e-05-mu1.732-a0.001-R1",
-            "L1e-05-mu0.2-a0.7-R1", "L0.0001-mu0-a0.001-R1", "L0.0001-mu1.732-a0.999-R0.238",
-            "L0.0001-mu0.8-a0.999-R1", "L0.0001-mu1.732-a0.001-R10",
-            "L0.001-mu0-a0.001-R0.1", "L0.001-mu0.8-a0.999-R0.1"]:
-    _known(_id, _NC.format("not_converged") + "; fill residual and features far off", ("converged", "fill", "reference", "gradient"))
-_known("L0.0001-mu0.2-a0.7-R0.238", _NC.format("not_converged") + "; fill met (5e-13), features 7e-2 R off",
-       ("converged", "reference", "gradient"))
-_known("L1e-05-mu0.4-a0.4-R1", "ok-but-wrong: features 1.3e-7 R off the reference (48 fixed steps too few); "
-       "fill * (1 + 1e-4) does not converge", ("reference", "gradient"))
-_known("L1e-05-mu1-a0.1-R1", "fragile: converges, but mu + 1e-5 (and R * (1 + 1e-4)) do not", ("gradient",))
-_known("L0.0001-mu0-a0.5-R10", "ok-but-wrong: features 8.7e-4 R off the reference", ("reference",))
-_known("L0.001-mu0.2-a0.7-R1", "ok-but-wrong: features 3.8e-3 R off the reference; FD of it jumps", ("reference", "gradient"))
-_known("L0.01-mu0-a0.001-R0.01", "ok-but-wrong: features 3.1e-5 R off the reference", ("reference",))
-# found by hypothesis: mirror images, one not converged, the other ok but on a wrong surface
-_known("L0.01-mu0-a0.25-R1", _NC.format("not_converged") + "; features 1.7e-2 R off (its mirror, fill 0.75, is ok-but-wrong)",
-       ("converged", "reference", "gradient"))
-_known("L0.01-mu0-a0.75-R10", "ok-but-wrong: x_end 1.65e-2 R off the reference, sensitivities wrong (AD -0.299, FD -0.112 m)",
-       ("reference", "gradient"))
+# Empty since the solver rewrite (scalar Newton on d, lambda = rho + ell theta, error estimate,
+# fallback tiers): the 21 cases once listed here (Lambda <= 1e-2 with mu = 0, mu -> sqrt(3) or
+# extreme fills, six of them "ok but wrong") now pass every check. Add a case with
+# _known(case_id, reason, checks) if a change breaks one, with the measured failure as the reason.
 assert set(KNOWN_HARD) <= set(IDS), set(KNOWN_HARD) - set(IDS)
 
 
@@ -206,8 +187,11 @@ def finite_differences(benign, benign_forward, fwd_fn):
     """Scaled derivatives s_p d(y_mid, y_end, V_disp)/dp by finite differences, per input p.
 
     Steps: eta and R relative 1e-4 (scale s = p); alpha 1e-4 min(alpha, 1 - alpha) (s = min(alpha,
-    1 - alpha)); mu absolute 1e-5 (s = 1), one-sided second order where mu < 2e-5. Central
-    differences then err by ~h^2 |f'''| / 6 + (solve noise ~1e-13 R) / h, about 1e-9 R.
+    1 - alpha)); central differences then err by ~h^2 |f'''| / 6 + (solve noise ~1e-12 R) / h,
+    about 1e-9 R. mu (s = 1): a fourth-order central stencil with h = 1e-4 (at small Lambda y_end
+    curves too much in mu for second order at h = 1e-4, and h = 1e-5 turns 4e-12 R of solve noise
+    into 2e-7 R, measured at L0.001-mu0.2-a0.7-R1), one-sided second order with h = 1e-5 where
+    mu < 2e-4.
     """
     x, _ = benign
     y0 = _values(benign_forward)
@@ -215,18 +199,24 @@ def finite_differences(benign, benign_forward, fwd_fn):
     for name, field in (("eta", "granular_viscosity"), ("mu", "friction"), ("alpha", "fill"), ("R", "radius")):
         p = np.asarray(getattr(x, field))
         if name == "mu":
-            scale, h = np.ones(N), np.full(N, 1e-5)
+            scale, h = np.ones(N), np.where(p < 2e-4, 1e-5, 1e-4)
         elif name == "alpha":
             scale = np.minimum(p, 1 - p)
             h = 1e-4 * scale
         else:
             scale, h = p, 1e-4 * p
-        one_sided = p - h < 0
+        one_sided = p - 2 * h < 0
         plus = jax.device_get(fwd_fn(x.replace(**{field: p + h})))
         minus = jax.device_get(fwd_fn(x.replace(**{field: np.where(one_sided, p + 2 * h, p - h)})))
         yp, ym = _values(plus), _values(minus)
         fd = np.where(one_sided, (-3 * y0 + 4 * yp - ym) / (2 * h), (yp - ym) / (2 * h))
         converged = (plus["status"] == 0) & (minus["status"] == 0)
+        if name == "mu":
+            plus2 = jax.device_get(fwd_fn(x.replace(**{field: p + 2 * h})))
+            minus2 = jax.device_get(fwd_fn(x.replace(**{field: np.where(one_sided, p + 2 * h, p - 2 * h)})))
+            yp2, ym2 = _values(plus2), _values(minus2)
+            fd = np.where(one_sided, fd, (8 * (yp - ym) - (yp2 - ym2)) / (12 * h))
+            converged &= (plus2["status"] == 0) & (minus2["status"] == 0)
         out[name] = (fd * scale, scale, converged)
     return out
 
@@ -361,7 +351,8 @@ def test_one_nonconverging_lane_leaves_the_others_bit_identical(inputs, solved, 
     x, bad = benign
     hard = [i for i in bad if i < N_GRID and STATUS_NAMES[int(solved["status"][i])] != "ok"]
     if not hard:
-        pytest.skip("the solver converges on every grid case: no non-converging lane to insert")
+        pytest.skip("the solver converges on every grid case: no non-converging lane to insert (a lane that does not "
+                    "converge is checked by test_solver_internals::test_failed_lane_has_zero_tangent_not_nan)")
     lane = _lane_of(GOOD_LANE)
     src = Inputs(**{f: np.asarray(getattr(inputs, f))[hard[0]] for f in INPUT_FIELDS})
     out = jax.device_get(fwd_fn(_replace_lanes(x, [lane], src)))

@@ -1,0 +1,193 @@
+"""Internals of the shooting solve (jaxdrum/_surface.py): the two-stage root find, the error
+estimate, the fallback tiers and their gating, lane isolation under vmap, the implicit-function
+derivatives, and the sampled curve.
+
+One vmapped batch of fixed shape (regular lanes, hard lanes that need each fallback tier, and an
+invalid lane) is compiled once per module with the default settings and shared by the tests.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdrum
+from jaxdrum import SolverSettings, solve_surface
+from jaxdrum import _surface as S
+from reference import reference_surface
+
+DEFAULT = SolverSettings()
+POINTS = ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start")
+# (Lambda, mu, fill): regular lanes (tier 0), lanes the tiers were built for, and an invalid lane
+REGULAR = [(0.19315, 0.4, 0.4), (0.5, 0.3, 0.5), (12.0, 0.9, 0.8), (1.0, 0.6, 0.25), (3.0, 0.2, 0.7)]
+HARD = [(1e-5, 0.3, 0.3), (1e-4, 0.0, 0.999), (0.13, 0.05, 0.1), (1e-3, 1.7, 0.001), (1e-2, 0.3, 0.01), (1e4, 1.2, 0.5)]
+INVALID = [(0.2, 1.8, 0.4)]
+CASES = REGULAR + HARD + INVALID
+N_VALID = len(REGULAR) + len(HARD)
+
+
+def _batch(cases):
+    P = np.array(cases, float)
+    return tuple(jnp.asarray(P[:, i]) for i in range(3))
+
+
+@pytest.fixture(scope="module")
+def batched():
+    return jax.jit(jax.vmap(lambda L, m, a: solve_surface(L, m, a, DEFAULT)))
+
+
+@pytest.fixture(scope="module")
+def result(batched):
+    return jax.device_get(batched(*_batch(CASES)))
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return [reference_surface(*c, rtol=1e-12) for c in REGULAR + HARD]
+
+
+def test_all_valid_lanes_ok_and_accurate(result, reference):
+    status = np.asarray(result.status)
+    assert (status[:N_VALID] == S.STATUS_OK).all(), status
+    for i, ref in enumerate(reference):
+        for k in POINTS:
+            assert abs(float(getattr(result, k)[i]) - ref[k]) < 1e-8, (CASES[i], k)
+        assert abs(float(result.fill[i]) - CASES[i][2]) < 1e-12
+
+
+def test_error_estimate_bounds_the_error(result, reference):
+    """The reported estimate is at least the actual error of the returned points (tiers 0, 1)."""
+    for i, ref in enumerate(reference):
+        if int(result.fallback[i]) == 2:
+            continue
+        err = max(abs(float(getattr(result, k)[i]) - ref[k]) for k in POINTS)
+        assert err <= max(float(result.error[i]), 1e-11), CASES[i]
+
+
+def test_tiers(result):
+    tier = np.asarray(result.fallback)
+    assert (tier[: len(REGULAR)] == 0).all()
+    # the hug along the shell at Lambda <= 1e-4 needs the implicit adaptive tier
+    assert tier[len(REGULAR)] == 2 and tier[len(REGULAR) + 1] == 2
+    # the edge of the regular range (speed 85 % of critical, mu 0.05, fill 0.1): three times the steps
+    assert tier[len(REGULAR) + 2] == 1
+    assert tier[-2] == 0  # Lambda = 1e4: a flat chord
+
+
+def test_fill_residual_reevaluated(result):
+    """The fill is re-evaluated at the returned d with the scheme the lane was solved with."""
+    for i in range(N_VALID):
+        tier = int(result.fallback[i])
+        scheme = [S._primary(DEFAULT), S._fixed(DEFAULT, S._refined(DEFAULT)), S._fallback(DEFAULT)][tier]
+        G, ok = S._features(jnp.asarray(result.inflection_distance[i]), jnp.asarray(CASES[i][0]), jnp.asarray(CASES[i][1]), scheme)
+        assert bool(ok)
+        assert abs(float(G[S._FILL]) - CASES[i][2]) < 1e-10, CASES[i]
+
+
+def test_invalid_lane_reported_not_poisoning(result, batched):
+    assert int(result.status[-1]) == S.STATUS_INVALID_INPUT
+    assert np.isnan(result.y_end[-1])
+    # the regular lanes alone, in a batch of the same shape, give identical numbers
+    alone = jax.device_get(batched(*_batch(REGULAR + [REGULAR[0]] * (len(CASES) - len(REGULAR)))))
+    for i in range(len(REGULAR)):
+        for k in POINTS:
+            assert float(getattr(alone, k)[i]) == float(getattr(result, k)[i]), k
+
+
+def test_two_stage_matches_newton():
+    p = jnp.array([0.5, 0.3, 0.3])
+    d0 = S.chord_distance(p[2])
+    d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S._primary(DEFAULT), DEFAULT, 20, atol=1e-12))(p, d0)
+    d2, G2, dG2, n2, ok2 = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT))(p, d0)
+    assert bool(ok2)
+    assert abs(float(d1 - d2)) < 1e-12
+    np.testing.assert_allclose(np.asarray(G2[:7]), np.asarray(G1[:7]), atol=1e-12)
+
+
+def test_gradients_match_finite_differences():
+    """IFT derivatives (jax.grad through the custom_jvp) against central differences, on a regular
+    lane and on lanes solved by tiers 1 and 2."""
+    cases = [(0.19315, 0.4, 0.4), (1e-2, 0.3, 0.01), (1e-4, 0.8, 0.7)]
+    f = lambda L, m, a: solve_surface(L, m, a, DEFAULT).y_end - solve_surface(L, m, a, DEFAULT).y_mid
+    grad = jax.jit(jax.vmap(jax.grad(f, argnums=(0, 1, 2))))
+    val = jax.jit(jax.vmap(f))
+    P = np.array(cases)
+    g = np.stack([np.asarray(x) for x in grad(*_batch(cases))], 1)
+    for k in range(3):
+        h = 1e-5 * (P[:, 0] if k == 0 else np.ones(len(P)))
+        up, dn = P.copy(), P.copy()
+        up[:, k] += h
+        dn[:, k] -= h
+        fd = (np.asarray(val(*_batch(up))) - np.asarray(val(*_batch(dn)))) / (2 * h)
+        np.testing.assert_allclose(g[:, k], fd, rtol=2e-4, atol=1e-6)
+
+
+def test_jacfwd_equals_grad_and_vmap_matches_single():
+    f = lambda x: solve_surface(x[0], x[1], x[2], DEFAULT).y_end
+    x = jnp.array([0.5, 0.45, 0.35])
+    g = jax.jit(jax.grad(f))(x)
+    j = jax.jit(jax.jacfwd(f))(x)
+    np.testing.assert_allclose(np.asarray(g), np.asarray(j), rtol=1e-12)
+    gv = jax.jit(jax.vmap(jax.grad(f)))(jnp.stack([x, x * 1.01]))
+    np.testing.assert_allclose(np.asarray(gv[0]), np.asarray(g), rtol=1e-12)
+
+
+def test_failed_lane_has_zero_tangent_not_nan():
+    """A lane that cannot be solved (primary only, hard case) reports its status, and its
+    derivative is zero instead of NaN, so a loss summed over lanes stays finite."""
+    st = SolverSettings(fallback=False)
+    f = lambda L: jnp.sum(jax.vmap(lambda l: solve_surface(l, 0.0, 0.001, st).y_end)(L))
+    L = jnp.array([1e-5, 0.2])
+    g = jax.jit(jax.grad(f))(L)
+    s = jax.jit(jax.vmap(lambda l: solve_surface(l, 0.0, 0.001, st)))(L)
+    assert int(s.status[0]) != S.STATUS_OK and int(s.status[1]) == S.STATUS_OK
+    assert np.isfinite(np.asarray(g)).all() and float(g[0]) == 0.0
+    # the good lane is bit-identical (value and derivative) beside a lane that solves
+    benign = jnp.array([0.3, 0.2])
+    s2, g2 = jax.device_get(jax.jit(jax.vmap(lambda l: solve_surface(l, 0.0, 0.001, st)))(benign)), jax.jit(jax.grad(f))(benign)
+    for k in POINTS + ("fill",):
+        assert float(getattr(s2, k)[1]) == float(getattr(s, k)[1]), k
+    assert float(g2[1]) == float(g[1])
+
+
+def test_surface_curve_matches_features():
+    L, mu, a = 0.19315, 0.4, 0.4
+    pts = np.asarray(jax.jit(lambda: S.surface_curve(L, mu, a, n_points=101))())
+    s = jax.jit(lambda: solve_surface(L, mu, a))()
+    assert pts.shape == (101, 2)
+    np.testing.assert_allclose(pts[0], [float(s.x_start), float(s.y_start)], atol=1e-9)
+    np.testing.assert_allclose(pts[-1], [float(s.x_end), float(s.y_end)], atol=1e-9)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    assert r.min() == pytest.approx(abs(float(s.inflection_distance)), abs=1e-3)
+    assert (r <= 1 + 1e-9).all()
+    # the slope along the sampled curve is Eq. [3]'s
+    mid = (pts[1:] + pts[:-1]) / 2
+    chord = np.arctan2(np.diff(pts[:, 1]), np.diff(pts[:, 0]))
+    eq3 = np.arctan(np.asarray(jaxdrum.surface_slope(mid[:, 0], mid[:, 1], L, mu)))
+    np.testing.assert_allclose(chord, eq3, atol=2e-3)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(solver="rk45"), "solver"), (dict(n_steps=1), "n_steps"), (dict(tol=0.0), "tol"),
+    (dict(fallback_solver="foo"), "fallback_solver"), (dict(arc_fraction=0.7), "arc_fraction"),
+])
+def test_settings_validation(kw, match):
+    with pytest.raises(ValueError, match=match):
+        SolverSettings(**kw)
+
+
+def test_hard_lanes_do_not_depend_on_their_neighbours(result, batched):
+    """Lanes solved by the adaptive tier step out of sync with each other (rejected steps); their
+    results must still be bit-identical whatever the other lanes of the batch are (diffrax's
+    first-same-as-last reuse is switched off for adaptive solves: see ``_LaneIsolatedTerm``)."""
+    n_reg = len(REGULAR)
+    alone = REGULAR + [HARD[0]] + [REGULAR[1]] * (len(HARD) - 1) + INVALID  # one hard lane only
+    swapped = REGULAR + HARD[::-1] + INVALID  # the hard lanes in reverse order
+    a = jax.device_get(batched(*_batch(alone)))
+    b = jax.device_get(batched(*_batch(swapped)))
+    for k in POINTS + ("fill", "error"):
+        assert float(getattr(a, k)[n_reg]) == float(getattr(result, k)[n_reg]), k
+        for j in range(len(HARD)):
+            assert float(getattr(b, k)[n_reg + len(HARD) - 1 - j]) == float(getattr(result, k)[n_reg + j]), (HARD[j], k)
