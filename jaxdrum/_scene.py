@@ -55,11 +55,16 @@ _FRACTION = Range(0.0, 1.0, why="at or above 1 the charge centrifuges and the mo
 #: table of each scene key, to point a misplaced key to its table
 _TABLE_OF = {k: t for t, keys in INPUT_KEYS.items() for k in keys}
 
-#: Accuracy presets of ``[simulate] accuracy`` (see benchmarks/results for the measurements).
+#: Accuracy presets of ``[simulate] accuracy`` and ``jaxdrum run --accuracy``, chosen from the
+#: work-precision diagram (benchmarks/results/work_precision.md; errors in units of R, worst over
+#: speeds 1-85 % of critical, fills 0.1-0.8, mu 0.05-0.9):
+#:   fast: Tsit5, 12 fixed steps, error estimate accepted up to 1e-6 R (measured 1.7e-8 R in y_mid and y_end);
+#:   default: Tsit5, 24 fixed steps, tolerance 1e-8 R (measured 3.5e-10 R; V_disp 2.8e-11 R);
+#:   high: Dopri8, 18 fixed steps, tolerance 1e-10 R, adaptive fallback at rtol 1e-12.
 ACCURACY = {
-    "fast": SolverSettings(solver="dopri8", n_steps=8),
+    "fast": SolverSettings(solver="tsit5", n_steps=12, tol=1e-6),
     "default": SolverSettings(),
-    "high": SolverSettings(solver="dopri8", n_steps=96),
+    "high": SolverSettings(solver="dopri8", n_steps=18, tol=1e-10, fallback_rtol=1e-12),
 }
 
 
@@ -118,7 +123,7 @@ class Scene:
     sensitivities: tuple[str, ...] = ()
     settings: SolverSettings = SolverSettings()
     axial_points: int = 101
-    chunk_size: int = 1024
+    chunk_size: int = 256
     sweep_mode: str = "grid"
     sweep: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)

@@ -68,6 +68,7 @@ Lanes that are invalid or did not converge get zero tangents (their status says 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 
 import diffrax as dfx
@@ -594,14 +595,42 @@ def _jacobian(d, p, settings: SolverSettings, tier):
     return J
 
 
+@contextlib.contextmanager
+def _runtime_errors_as_nan():
+    """Trace with equinox's runtime errors returning NaN instead of raising through a host callback.
+
+    lineax differentiates a linear solve with ``throw=True`` unconditionally, so forward mode
+    through the implicit (Kvaerno5) tier's stage solves puts an ``error_if`` (a Python host
+    callback) in the program, and JAX does not write programs with host callbacks to the
+    persistent compilation cache: measured, a warm ``jaxdrum run`` recompiled everything (32 s
+    instead of seconds). Every failure is reported through ``status`` already (a NaN tangent of a
+    failed stage solve makes the lane's Jacobian non-finite, and its tangent is then zeroed), so
+    nothing is lost. equinox reads ``EQX_ON_ERROR`` at trace time; it is restored afterwards, and
+    ``tests/test_solver_internals.py`` checks that the compiled programs hold no host callback.
+    """
+    import equinox._errors as eqx_errors
+
+    old = eqx_errors.EQX_ON_ERROR
+    eqx_errors.EQX_ON_ERROR = "nan"
+    try:
+        yield
+    finally:
+        eqx_errors.EQX_ON_ERROR = old
+
+
 @functools.lru_cache(maxsize=None)
 def _solver_for(settings: SolverSettings):
     @jax.custom_jvp
     def solve(p):
-        return _solve_primal(p, settings)
+        with _runtime_errors_as_nan():
+            return _solve_primal(p, settings)
 
     @solve.defjvp
     def solve_jvp(primals, tangents):
+        with _runtime_errors_as_nan():
+            return _solve_jvp(primals, tangents)
+
+    def _solve_jvp(primals, tangents):
         (p,), (dp,) = primals, tangents
         d, G, info = solve(p)
         ok = info[1] == STATUS_OK
@@ -660,7 +689,8 @@ def surface_curve(Lambda, mu, fill, n_points: int = 201, settings: SolverSetting
     Lam, mu = jnp.asarray(Lambda, d.dtype), jnp.asarray(mu, d.dtype)
 
     def curve(scheme):
-        SA, SB = _shoot(d, Lam, mu, scheme, n_save)
+        with _runtime_errors_as_nan():  # diffrax checks SaveAt(ts) with an error_if
+            SA, SB = _shoot(d, Lam, mu, scheme, n_save)
         branch = jnp.concatenate([SA[:, :, :2], SB[1:, :, :2]], axis=0)  # (half, 2 branches, 2)
         return jnp.concatenate([branch[::-1, 1], branch[1:, 0]])[:n_points]
 

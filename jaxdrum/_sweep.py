@@ -9,7 +9,7 @@ import numpy as np
 from ._params import INPUT_FIELDS, Inputs
 
 
-def run_batched(fn, inputs: Inputs, chunk_size: int = 1024, progress: bool | None = None):
+def run_batched(fn, inputs: Inputs, chunk_size: int = 256, progress: bool | None = None):
     """Evaluate the vmapped, jitted ``fn`` over the (N,) arrays of ``inputs`` in chunks.
 
     Chunks hold ``min(chunk_size, next power of two >= N)`` cases and the last one is padded by
