@@ -191,3 +191,19 @@ def test_hard_lanes_do_not_depend_on_their_neighbours(result, batched):
         assert float(getattr(a, k)[n_reg]) == float(getattr(result, k)[n_reg]), k
         for j in range(len(HARD)):
             assert float(getattr(b, k)[n_reg + len(HARD) - 1 - j]) == float(getattr(result, k)[n_reg + j]), (HARD[j], k)
+
+
+def test_compiled_programs_hold_no_host_callback():
+    """JAX does not write programs with host callbacks to the persistent compilation cache; lineax
+    puts one (an equinox error_if) into forward mode through the implicit tier unless the solve is
+    traced with runtime errors as NaN (``_surface._runtime_errors_as_nan``)."""
+    import equinox._errors as eqx_errors
+
+    programs = {
+        "solve": jax.jit(solve_surface).lower(0.19, 0.4, 0.4),
+        "grad": jax.jit(jax.grad(lambda L: solve_surface(L, 0.4, 0.4).y_end)).lower(0.19),
+        "curve": jax.jit(lambda L: S.surface_curve(L, 0.4, 0.4, n_points=21)).lower(0.19),
+    }
+    for name, lowered in programs.items():
+        assert "python_cpu_callback" not in lowered.as_text(), name
+    assert eqx_errors.EQX_ON_ERROR == "raise"  # restored after tracing
