@@ -232,7 +232,7 @@ class Bench:
     def diagram(self):
         quick = self.quick
         fixed = {
-            "dopri8": [3, 4, 6, 9, 12] if not quick else [4, 9],
+            "dopri8": [3, 4, 6, 9, 12, 18] if not quick else [4, 9],
             "tsit5": [6, 12, 18, 24, 36] if not quick else [12, 24],
             "dopri5": [12, 24] if not quick else [12],
             "bosh3": [48] if not quick else [],
@@ -249,6 +249,15 @@ class Bench:
             for r in rtols:
                 st = SolverSettings(solver=solver, n_steps=None, rtol=r, atol=r * 1e-2, fallback=False, tol=0.5)
                 self.point(f"{solver}-adaptive rtol={r:g}", st, single=True, grad=False)
+
+    def presets(self):
+        """The scene presets (``[simulate] accuracy``, ``jaxdrum run --accuracy``) as users get
+        them: fallback on, their own error-estimate tolerance."""
+        from jaxdrum._scene import ACCURACY
+
+        print("accuracy presets (fallback on):")
+        for name, st in ACCURACY.items():
+            self.point(f"preset-{name} ({st.solver} n={st.n_steps} tol={st.tol:g})", st, single=True, grad=True)
 
     # SciPy ---------------------------------------------------------------------
     def scipy(self):
@@ -523,7 +532,7 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run: fewer cases, repeats and batch sizes")
-    ap.add_argument("--skip", default="", help="comma-separated sections to skip: diagram,scipy,targets,scaling,cli")
+    ap.add_argument("--skip", default="", help="comma-separated sections to skip: diagram,presets,scipy,targets,scaling,cli")
     ap.add_argument("--no-cache", action="store_true", help="do not use jaxdrum's persistent compilation cache")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
@@ -536,6 +545,8 @@ def main(argv=None):
     bench.reference()
     if "diagram" not in skip:
         bench.diagram()
+    if "presets" not in skip:
+        bench.presets()
     bench.scipy_rows = []
     if "scipy" not in skip:
         bench.scipy()

@@ -15,7 +15,7 @@ from ._params import (
 )
 from ._slope import slope_from_rhs, surface_slope
 from ._surface import (
-    STATUS_NAMES, AzimuthalSurface, SolverSettings, chord_distance, solve_surface, surface_curve,
+    STATUS_NAMES, AzimuthalSurface, SolverSettings, chord_distance, solve_surface, surface_curve, surface_curve_at,
 )
 from ._axial import V_disp, axial_profile, azimuthal_area, chou_lee, fit_chou_lee
 from ._model import EFFECTS, SENSITIVITY_OUTPUTS, azimuthal, compiled_simulator, simulate
@@ -49,7 +49,7 @@ __all__ = [
     "axial_profile", "azimuthal", "azimuthal_area", "basal_pressure", "bulk_density", "canonical_input",
     "chord_distance", "chou_lee", "compiled_simulator", "critical_speed", "enable_compilation_cache",
     "fit_chou_lee", "froude", "plot_axial", "plot_azimuthal", "plot_sweep", "scene_figures", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
-    "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve",
+    "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve", "surface_curve_at",
     "surface_slope", "validate_inputs", "write_results",
     "SobolOptions", "SobolResult", "ishigami_indices", "ishigami_model", "load_sensitivity_scene", "plot_sobol",
     "scene_model", "sensitivity_study", "sobol_indices", "sweep_dataset", "write_netcdf", "write_sobol",

@@ -12,16 +12,27 @@ import numpy as np
 
 from ._axial import axial_profile, chou_lee, fit_chou_lee, V_disp as _V_disp
 from ._params import Inputs, Lambda
-from ._surface import SolverSettings, surface_curve
+from ._surface import SolverSettings, surface_curve, surface_curve_at
 
 _curve = jax.jit(surface_curve, static_argnames=("n_points", "settings"))
+_curve_at = jax.jit(surface_curve_at, static_argnames=("tier", "n_points", "settings"))
 
 
-def plot_azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings(), ax=None, label=None):
-    """Draw the drum, the bed and the free surface (cm), marking y_mid (inflection) and y_end (shoulder)."""
+def plot_azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings(), ax=None, label=None, solved=None):
+    """Draw the drum, the bed and the free surface (cm), marking y_mid (inflection) and y_end (shoulder).
+
+    ``solved``: optionally the case's ``azimuthal`` outputs (x_mid, y_mid in m, solver_tier), as
+    ``simulate`` returns them; the curve is then re-integrated from the solved inflection point
+    (one short compile) instead of solving the surface again.
+    """
     ax = ax or plt.subplots(figsize=(5.2, 5))[1]
     R = float(inputs.radius)
-    pts = np.asarray(_curve(Lambda(inputs), inputs.friction, inputs.fill, n_points=401, settings=settings)) * R * 100
+    if solved is not None and all(k in solved for k in ("x_mid", "y_mid", "solver_tier")) and np.isfinite(solved["y_mid"]):
+        d = float(np.sign(solved["y_mid"]) * np.hypot(solved["x_mid"], solved["y_mid"]) / R)
+        tier = int(solved["solver_tier"]) if settings.fallback else 0
+        pts = np.asarray(_curve_at(d, Lambda(inputs), inputs.friction, tier=tier, n_points=401, settings=settings)) * R * 100
+    else:
+        pts = np.asarray(_curve(Lambda(inputs), inputs.friction, inputs.fill, n_points=401, settings=settings)) * R * 100
     phi = np.linspace(0, 2 * np.pi, 400)
     ax.plot(R * 100 * np.cos(phi), R * 100 * np.sin(phi), color="0.3", lw=1.5)
     a0 = np.arctan2(pts[-1, 1], pts[-1, 0]) % (2 * np.pi)
@@ -105,7 +116,7 @@ def _input_label(key: str) -> str:
 
 
 def _unit(output: str) -> tuple[float, str]:
-    if output.startswith(("azimuthal.", "axial.")) and not output.endswith(("fill", "newton_steps")) or output == "chou_lee.y_c":
+    if output.startswith(("azimuthal.", "axial.")) and not output.endswith(("fill", "newton_steps", "solver_tier")) or output == "chou_lee.y_c":
         return 100.0, "cm"
     if output == "chou_lee.alpha_z":
         return 1.0, "1/m"
@@ -121,7 +132,10 @@ def scene_figures(results) -> dict[str, plt.Figure]:
     if not scene.sweep:
         inputs = jax.tree_util.tree_map(lambda a: a[0], scene.inputs())
         fig, ax = plt.subplots(figsize=(5.2, 5))
-        plot_azimuthal(inputs, scene.settings, ax)
+        keys = ("x_mid", "y_mid", "solver_tier")
+        solved = ({k: float(results[f"azimuthal.{k}"][0]) for k in keys}
+                  if all(f"azimuthal.{k}" in results.outputs for k in keys) else None)
+        plot_azimuthal(inputs, scene.settings, ax, solved=solved)
         fig.tight_layout()
         figs["azimuthal.png"] = fig
         if "axial" in scene.effects or "chou_lee" in scene.effects:

@@ -397,6 +397,7 @@ def _features(d, Lam, mu, scheme: _Scheme):
     return G, ok
 
 
+
 def _residual_fn(scheme: _Scheme):
     """fn(d, p) -> (fill(d) - alpha, (d, G, dG/dd)), with a JVP rule that evaluates G and its
     d-derivative in one forward-mode pass, so that ``jax.linearize`` (inside optimistix Newton)
@@ -675,28 +676,41 @@ def solve_surface(Lambda, mu, fill, settings: SolverSettings = SolverSettings())
     )
 
 
+def _sampled(d, Lam, mu, scheme: _Scheme, n_points: int):
+    """The curve shot from d, sampled from toe to shoulder: (n_points, 2), units of R."""
+    half = n_points // 2 + 1
+    n_a = max(2, half // 3)
+    with _runtime_errors_as_nan():  # diffrax checks SaveAt(ts) with an error_if
+        SA, SB = _shoot(d, Lam, mu, scheme, (n_a, half - n_a + 1))
+    branch = jnp.concatenate([SA[:, :, :2], SB[1:, :, :2]], axis=0)  # (half, 2 branches, 2)
+    return jnp.concatenate([branch[::-1, 1], branch[1:, 0]])[:n_points]
+
+
+def _tier_schemes(settings: SolverSettings) -> list[_Scheme]:
+    """The scheme of each fallback tier (0 primary, 1 three times the steps, 2 adaptive implicit)."""
+    n3 = _refined(settings)
+    return [_primary(settings), _fixed(settings, n3) if n3 is not None else _primary(settings), _fallback(settings)]
+
+
+def surface_curve_at(d, Lambda, mu, tier: int = 0, n_points: int = 201, settings: SolverSettings = SolverSettings()):
+    """Sampled free surface from toe to shoulder, shape (n_points, 2), units of R, for a surface
+    already solved: ``d`` its inflection distance (units of R), ``tier`` (static int) the fallback
+    tier that solved it (``AzimuthalSurface.fallback``). Compiles only that tier's scheme, so a
+    figure of a solved case costs one short fixed-step integration."""
+    d = jnp.asarray(d, jnp.result_type(float))
+    return _sampled(d, jnp.asarray(Lambda, d.dtype), jnp.asarray(mu, d.dtype), _tier_schemes(settings)[int(tier)], n_points)
+
+
 def surface_curve(Lambda, mu, fill, n_points: int = 201, settings: SolverSettings = SolverSettings()):
     """Sampled free surface from toe to shoulder, shape (n_points, 2), units of R (for plotting).
 
-    Only computed when asked for: the solve itself saves no dense output. Lanes the solve passed
-    to the fallback are re-integrated with the fallback scheme.
+    Solves the surface first; only computed when asked for (the solve itself saves no dense
+    output). Lanes the solve passed to a fallback tier are re-integrated with that tier's scheme.
+    With a solved surface at hand, ``surface_curve_at`` is much cheaper to compile.
     """
     surf = solve_surface(Lambda, mu, fill, settings)
-    half = n_points // 2 + 1
-    n_a = max(2, half // 3)
-    n_save = (n_a, half - n_a + 1)
     d = jax.lax.stop_gradient(surf.inflection_distance)
     Lam, mu = jnp.asarray(Lambda, d.dtype), jnp.asarray(mu, d.dtype)
-
-    def curve(scheme):
-        with _runtime_errors_as_nan():  # diffrax checks SaveAt(ts) with an error_if
-            SA, SB = _shoot(d, Lam, mu, scheme, n_save)
-        branch = jnp.concatenate([SA[:, :, :2], SB[1:, :, :2]], axis=0)  # (half, 2 branches, 2)
-        return jnp.concatenate([branch[::-1, 1], branch[1:, 0]])[:n_points]
-
-    branches = [lambda: curve(_primary(settings))]
-    if settings.fallback:
-        n3 = _refined(settings)
-        branches += [lambda: curve(_fixed(settings, n3)) if n3 is not None else curve(_primary(settings)),
-                     lambda: curve(_fallback(settings))]
+    schemes = _tier_schemes(settings) if settings.fallback else [_primary(settings)]
+    branches = [functools.partial(_sampled, d, Lam, mu, sch, n_points) for sch in schemes]
     return jax.lax.switch(jnp.clip(surf.fallback, 0, len(branches) - 1), branches)

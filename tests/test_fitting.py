@@ -371,9 +371,11 @@ def test_missing_calibration_file(tmp_path, capsys):
 
 
 def test_start_where_the_solve_fails(tmp_path, capsys):
-    """eta = 1000 Pa s gives Lambda ~ 1e-6, where the shooting solve does not converge: a clear
-    error before anything is written."""
-    toml = (_TOML.replace("granular_viscosity = 0.01", "granular_viscosity = 1000.0") + _FIT + _EXP
+    """A start where the model cannot be evaluated gives a clear error before anything is written.
+
+    The solver now converges over the whole valid range (Lambda down to 1e-15 was checked), so
+    the failing start is eta = 1e-320 Pa s: positive, hence valid, but Lambda overflows to inf."""
+    toml = (_TOML.replace("granular_viscosity = 0.01", "granular_viscosity = 1e-320") + _FIT + _EXP
             + "[[experiment]]\ncritical_speed_fraction = 0.55\nprofile = \"b.csv\"\n")
     _expect_error(capsys, _calib(tmp_path, toml=toml), "the surface solve fails at the starting guess for experiment a")
 

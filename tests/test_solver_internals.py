@@ -157,6 +157,9 @@ def test_surface_curve_matches_features():
     pts = np.asarray(jax.jit(lambda: S.surface_curve(L, mu, a, n_points=101))())
     s = jax.jit(lambda: solve_surface(L, mu, a))()
     assert pts.shape == (101, 2)
+    # the curve re-integrated from the solved inflection point (what the figures use) is the same
+    at = np.asarray(jax.jit(lambda d: S.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance))
+    np.testing.assert_allclose(at, pts, rtol=0, atol=1e-14)
     np.testing.assert_allclose(pts[0], [float(s.x_start), float(s.y_start)], atol=1e-9)
     np.testing.assert_allclose(pts[-1], [float(s.x_end), float(s.y_end)], atol=1e-9)
     r = np.hypot(pts[:, 0], pts[:, 1])

@@ -190,8 +190,8 @@ def finite_differences(benign, benign_forward, fwd_fn):
     1 - alpha)); central differences then err by ~h^2 |f'''| / 6 + (solve noise ~1e-12 R) / h,
     about 1e-9 R. mu (s = 1): a fourth-order central stencil with h = 1e-4 (at small Lambda y_end
     curves too much in mu for second order at h = 1e-4, and h = 1e-5 turns 4e-12 R of solve noise
-    into 2e-7 R, measured at L0.001-mu0.2-a0.7-R1), one-sided second order with h = 1e-5 where
-    mu < 2e-4.
+    into 2e-7 R, measured at L0.001-mu0.2-a0.7-R1); h = 1e-5 within 4e-4 of sqrt(3) (the edge
+    of the valid range) and below 2e-4, one-sided second order where mu < 2e-5.
     """
     x, _ = benign
     y0 = _values(benign_forward)
@@ -199,7 +199,8 @@ def finite_differences(benign, benign_forward, fwd_fn):
     for name, field in (("eta", "granular_viscosity"), ("mu", "friction"), ("alpha", "fill"), ("R", "radius")):
         p = np.asarray(getattr(x, field))
         if name == "mu":
-            scale, h = np.ones(N), np.where(p < 2e-4, 1e-5, 1e-4)
+            # h = 1e-5 near mu = 0 and near sqrt(3), where mu + 2e-4 would leave the valid range
+            scale, h = np.ones(N), np.where((p < 2e-4) | (p + 4e-4 > math.sqrt(3)), 1e-5, 1e-4)
         elif name == "alpha":
             scale = np.minimum(p, 1 - p)
             h = 1e-4 * scale
