@@ -25,6 +25,9 @@ from ._sweep import run_batched
 from ._run import Results, run_scene
 from ._output import results_dict, write_results
 from ._netcdf import sweep_dataset, write_netcdf
+from ._particles import ParticleData, read_particle_data
+from ._extract import FreeSurface, extract_free_surface
+from ._surface_output import write_free_surface
 from ._sobol import (
     SobolOptions, SobolResult, ishigami_indices, ishigami_model, load_sensitivity_scene, plot_sobol, scene_model,
     sensitivity_study, sobol_indices, write_sobol,
@@ -53,4 +56,5 @@ __all__ = [
     "surface_slope", "validate_inputs", "write_results",
     "SobolOptions", "SobolResult", "ishigami_indices", "ishigami_model", "load_sensitivity_scene", "plot_sobol",
     "scene_model", "sensitivity_study", "sobol_indices", "sweep_dataset", "write_netcdf", "write_sobol",
+    "FreeSurface", "ParticleData", "extract_free_surface", "read_particle_data", "write_free_surface",
 ]

@@ -1,0 +1,536 @@
+"""Free surfaces from particle data: a solids-fraction (occupancy) field and its half-bulk level set.
+
+Method
+------
+Coordinates as in ``jaxdrum._particles`` (axis z from 0 to L, gravity along -y, bed rising to the
+right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
+
+1. **Field.** Particles of the *central part* of the drum, ``|z - L/2| <= central_fraction L/2``
+   (default: the central half; the end walls distort the surface within a few grains of them,
+   and Eq. [2] of the paper puts the azimuthal Zik surface at the middle, z = L/2), are deposited
+   on a square grid of the cross-section (cell h = max(d/4, 2R/400)) as spheres: each centre's
+   volume (4/3) pi a^3 is spread over the cells by the sphere's projected chord length
+   2 sqrt(a^2 - rho^2) (a = mean particle radius, normalised on the grid), and divided by
+   h^2 times the slab length: a solids fraction phi(x, y), one per frame, and their mean. A
+   tracer location deposits its residence time the same way (kernel radius the larger of the
+   particle radius and R sqrt(100 / n), n the locations in the slab, so that a kernel holds ~100
+   of them), normalised by the total time: an occupancy density (1/m^3).
+2. **Bulk value and level.** An Otsu threshold (scikit-image) splits the drum's cells into bed and
+   air; the bulk value is the median field over bed cells at least two kernel radii inside the
+   bed and 2 d inside the shell; the surface is the contour of the mean field at half that
+   bulk value (``skimage.measure.find_contours``, linear interpolation between cells). For a
+   photo, the grey levels inside the drum circle are the field and the Otsu threshold between
+   bed and air is the level.
+3. **Free surface.** The contour's points farther than a wall margin (1.5 d; a photo: 3 pixels)
+   from the shell are the free surface; the longest such run is kept and oriented from the toe
+   (lower end) to the shoulder (upper end); each end is extended along a line fitted over its
+   last 3 margins of arc to the shell r = R. The profile points are this curve resampled evenly
+   in arc length, about one point per particle diameter (21 to 201 points).
+4. **Features.** Inflection point (x_mid, y_mid): the point of the profile closest to the axis
+   (vertex of a parabola fitted to r^2(s) within +-10 % of the arc length s of the closest
+   sample). Shoulder (x_end, y_end) and toe (x_start, y_start): the ends on the shell. Dynamic
+   angle of repose: the slope of a total-least-squares line through the middle third (by arc
+   length) of the profile, in degrees (the local slope at the inflection point, over +-10 % of
+   the arc, is reported too). Measured fill: the area of the cross-section below the surface
+   (bounded by the profile and the shell arc through the drum bottom) / (pi R^2).
+5. **Axial profile.** Axial slabs of width max(2 d, L/40) across 0 <= z <= L; in each, the field
+   of a strip around x = x_mid is built the same way and the surface height is where the column
+   at x_mid falls through half the bulk value (the crossing nearest y_mid), reported as the
+   height above the drum bottom, y + R (Eq. [2]).
+6. **Uncertainty.** Every step is repeated on each frame (tracer: each time block) alone. sigma of
+   a profile point is the standard error of the mean of its per-frame normal offsets,
+   std / sqrt(n_frames), combined in quadrature with the grid's resolution floor h / sqrt(12)
+   (frames are treated as independent: frames closer than a decorrelation time make this an
+   underestimate). A single frame or a photo gets the floor alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ._errors import InputError
+from ._particles import ParticleData
+
+#: grid cells across the drum diameter at most
+MAX_CELLS = 400
+
+
+@dataclasses.dataclass(frozen=True)
+class FreeSurface:
+    """A free surface extracted from particle data (metres, origin on the axis, bed rising right).
+
+    Attributes:
+        x, y, sigma: azimuthal profile points from toe to shoulder, and the standard error of
+            each point normal to the curve (m).
+        z, y_axial, sigma_axial: axial profile (m): z from the end wall, y the surface height
+            above the drum bottom (y + R) at x = x_mid; None for a photo.
+        x_mid, y_mid, x_end, y_end, x_start, y_start: inflection point, shoulder, toe (m).
+        repose_angle: dynamic angle of repose (degrees), slope of the middle third.
+        repose_angle_inflection: local slope angle at the inflection point (degrees).
+        fill: measured fill fraction (area below the surface / pi R^2).
+        sigmas: standard error of each feature (same units), from the spread between frames.
+        radius, length: the drum (m), from the scene.
+        particle_diameter: d (m) used for the kernel and the margins.
+        n_frames: frames (or tracer time blocks) averaged; unit: "frames", "time blocks" or "photo".
+        n_used: frames whose own surface was found (those entering the spread).
+        mirrored: True when the data were mirrored (x -> -x, a drum turning clockwise).
+        kind, source, origin: data kind, file, and what the data are (e.g. "DEM output").
+        bulk, level: bulk value of the field and the level of the surface.
+        field, field_x, field_y: mean cross-section field (ny, nx) and its cell centres (m).
+        axial_field, axial_z, axial_yc: (ny, nz) density in the (z, y) plane near x_mid; None for a photo.
+        settings: the method's numbers (cell size, kernel radius, z range, slab width, ...).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    sigma: np.ndarray
+    z: np.ndarray | None
+    y_axial: np.ndarray | None
+    sigma_axial: np.ndarray | None
+    x_mid: float
+    y_mid: float
+    x_end: float
+    y_end: float
+    x_start: float
+    y_start: float
+    repose_angle: float
+    repose_angle_inflection: float
+    fill: float
+    sigmas: dict
+    radius: float
+    length: float
+    particle_diameter: float
+    n_frames: int
+    unit: str
+    n_used: int
+    mirrored: bool
+    kind: str
+    source: str | None
+    origin: str
+    bulk: float
+    level: float
+    field: np.ndarray
+    field_x: np.ndarray
+    field_y: np.ndarray
+    axial_field: np.ndarray | None = None
+    axial_z: np.ndarray | None = None
+    axial_y: np.ndarray | None = None
+    settings: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def features(self) -> dict:
+        """The features by name (m, degrees, -)."""
+        names = ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start", "repose_angle", "repose_angle_inflection", "fill")
+        return {n: float(getattr(self, n)) for n in names}
+
+
+# --------------------------------------------------------------------------- grid and field
+@dataclasses.dataclass(frozen=True)
+class _Grid:
+    """Cell centres x = x0 + col hx, y = y0 + row hy (m)."""
+
+    x0: float
+    y0: float
+    hx: float
+    hy: float
+    nx: int
+    ny: int
+
+    @property
+    def xc(self):
+        return self.x0 + self.hx * np.arange(self.nx)
+
+    @property
+    def yc(self):
+        return self.y0 + self.hy * np.arange(self.ny)
+
+    def to_xy(self, rc):
+        return np.c_[self.x0 + rc[:, 1] * self.hx, self.y0 + rc[:, 0] * self.hy]
+
+
+def _kernel(a: float, h: float) -> np.ndarray:
+    """Projected sphere of radius a (chord length 2 sqrt(a^2 - rho^2)) on cells of size h, sum 1."""
+    m = int(np.ceil(a / h))
+    if a < 0.5 * h:
+        return np.ones((1, 1))
+    sub = 5
+    off = (np.arange(sub) + 0.5) / sub - 0.5
+    c = np.arange(-m, m + 1)
+    gx = (c[:, None] + off[None, :]).reshape(-1) * h
+    X, Y = np.meshgrid(gx, gx)
+    k = 2.0 * np.sqrt(np.clip(a * a - X * X - Y * Y, 0.0, None))
+    k = k.reshape(2 * m + 1, sub, 2 * m + 1, sub).sum(axis=(1, 3))
+    return k / k.sum()
+
+
+def _deposit(x, y, w, group, n_groups, grid: _Grid, kernel) -> np.ndarray:
+    """Sum of w per cell and group, convolved with the kernel: (n_groups, ny, nx)."""
+    from scipy.signal import fftconvolve
+
+    col = np.floor((x - (grid.x0 - 0.5 * grid.hx)) / grid.hx).astype(np.int64)
+    row = np.floor((y - (grid.y0 - 0.5 * grid.hy)) / grid.hy).astype(np.int64)
+    ok = (col >= 0) & (col < grid.nx) & (row >= 0) & (row < grid.ny)
+    idx = (group[ok] * grid.ny + row[ok]) * grid.nx + col[ok]
+    H = np.bincount(idx, weights=w[ok], minlength=n_groups * grid.ny * grid.nx).reshape(n_groups, grid.ny, grid.nx)
+    if kernel.size == 1:
+        return H
+    return np.clip(fftconvolve(H, kernel[None], mode="same", axes=(1, 2)), 0.0, None)
+
+
+# --------------------------------------------------------------------------- curve geometry
+def _arclength(P):
+    return np.r_[0.0, np.cumsum(np.hypot(*np.diff(P, axis=0).T))]
+
+
+def _resample(P, n):
+    s = _arclength(P)
+    t = np.linspace(0.0, s[-1], n)
+    return np.c_[np.interp(t, s, P[:, 0]), np.interp(t, s, P[:, 1])]
+
+
+def _direction(Q):
+    """Unit direction of a total-least-squares line through the points Q, pointing from Q[0] to Q[-1]."""
+    c = Q - Q.mean(axis=0)
+    u = np.linalg.svd(c, full_matrices=False)[2][0]
+    return u if np.dot(u, Q[-1] - Q[0]) >= 0 else -u
+
+
+def _to_shell(p, u, R):
+    """p + t u on the circle r = R, t >= 0 (p inside)."""
+    b = float(np.dot(p, u))
+    t = -b + np.sqrt(max(b * b - float(np.dot(p, p)) + R * R, 0.0))
+    return p + t * u
+
+
+def _surface_line(field, grid: _Grid, level: float, R: float, margin: float):
+    """The free surface as a polyline from toe to shoulder (m), ends on the shell; None if none."""
+    from skimage import measure
+
+    best, best_len = None, 0.0
+    for c in measure.find_contours(field, level):
+        xy = grid.to_xy(c)
+        inside = np.hypot(xy[:, 0], xy[:, 1]) < R - margin
+        if not inside.any():
+            continue
+        closed = np.allclose(c[0], c[-1])
+        if closed and not inside.all():  # start the loop outside, so no run wraps around
+            k = int(np.argmin(inside))
+            xy, inside = np.roll(xy[:-1], -k, axis=0), np.roll(inside[:-1], -k)
+        edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(np.int8), 0]))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b - a < 3:
+                continue
+            run = xy[a:b]
+            ln = _arclength(run)[-1]
+            if ln > best_len:
+                best, best_len = run, ln
+    if best is None:
+        return None
+    if best[0, 1] > best[-1, 1]:
+        best = best[::-1]
+    s = _arclength(best)
+    win = 3.0 * margin
+    head = best[s <= min(win, s[-1] / 4) + 1e-15]
+    tail = best[s >= s[-1] - min(win, s[-1] / 4) - 1e-15]
+    if len(head) < 2:
+        head = best[:2]
+    if len(tail) < 2:
+        tail = best[-2:]
+    toe = _to_shell(best[0], -_direction(head), R)
+    shoulder = _to_shell(best[-1], _direction(tail), R)
+    return np.vstack([toe, best, shoulder])
+
+
+def _bed_area(P, R):
+    """Area below/right of the curve P (toe -> shoulder) inside the circle r = R (m^2)."""
+    te = np.arctan2(P[-1, 1], P[-1, 0])
+    ts = np.arctan2(P[0, 1], P[0, 0])
+    while ts > te:
+        ts -= 2 * np.pi
+    arc = np.linspace(te, ts, 721)
+    poly = np.vstack([P, np.c_[R * np.cos(arc), R * np.sin(arc)]])
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _features(P, R) -> dict:
+    s = _arclength(P)
+    L = s[-1]
+    t = np.linspace(0.0, L, 2001)
+    D = np.c_[np.interp(t, s, P[:, 0]), np.interp(t, s, P[:, 1])]
+    r2 = (D * D).sum(axis=1)
+    i = int(np.argmin(r2))
+    w = np.abs(t - t[i]) <= 0.1 * L
+    c2, c1, _ = np.polyfit(t[w] - t[i], r2[w], 2)
+    s_star = t[i] - c1 / (2 * c2) if c2 > 0 else t[i]
+    s_star = float(np.clip(s_star, t[w][0], t[w][-1]))
+    mid = np.array([np.interp(s_star, s, P[:, 0]), np.interp(s_star, s, P[:, 1])])
+    third = (t >= L / 3) & (t <= 2 * L / 3)
+    u = _direction(D[third])
+    near = np.abs(t - s_star) <= 0.1 * L
+    ui = _direction(D[near])
+    return {
+        "x_mid": mid[0], "y_mid": mid[1], "x_end": P[-1, 0], "y_end": P[-1, 1], "x_start": P[0, 0], "y_start": P[0, 1],
+        "repose_angle": float(np.degrees(np.arctan2(u[1], u[0]))),
+        "repose_angle_inflection": float(np.degrees(np.arctan2(ui[1], ui[0]))),
+        "fill": _bed_area(P, R) / (np.pi * R * R),
+    }
+
+
+def _normal_offsets(Q, lines):
+    """(n_lines, len(Q)) offsets of each polyline from the points Q along Q's normals (NaN: no line)."""
+    from scipy.spatial import cKDTree
+
+    T = np.gradient(Q, axis=0)
+    T /= np.hypot(T[:, 0], T[:, 1])[:, None]
+    N = np.c_[-T[:, 1], T[:, 0]]
+    out = np.full((len(lines), len(Q)), np.nan)
+    for k, P in enumerate(lines):
+        if P is None:
+            continue
+        D = _resample(P, max(2000, 4 * len(P)))
+        _, j = cKDTree(D).query(Q)
+        out[k] = ((D[j] - Q) * N).sum(axis=1)
+    return out
+
+
+def _sem(values, floor):
+    """Standard error of the mean over axis 0 (NaN rows ignored) with a floor in quadrature."""
+    v = np.asarray(values, float)
+    n = np.sum(np.isfinite(v), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sd = np.where(n >= 2, np.nanstd(v, axis=0, ddof=1) if v.shape[0] >= 2 else 0.0, 0.0)
+        sem = np.where(n >= 2, sd / np.sqrt(np.maximum(n, 1)), 0.0)
+    return np.sqrt(sem**2 + floor**2)
+
+
+# --------------------------------------------------------------------------- the extraction
+def _scene_drum(scene):
+    if getattr(scene, "sweep", None):
+        raise InputError(f"{scene.source or 'scene'}: [sweep] describes several drums; give the scene of one drum")
+    v = scene.values
+    return float(v["drum.radius"]), float(v["drum.length"]), float(v["material.particle_diameter"])
+
+
+def _bulk_and_level(field, grid: _Grid, R, d, kernel_radius):
+    from scipy import ndimage
+    from skimage.filters import threshold_otsu
+
+    X, Y = np.meshgrid(grid.xc, grid.yc)
+    disk = np.hypot(X, Y) < R
+    vals = field[disk]
+    if not np.any(vals > 0) or np.ptp(vals) == 0:
+        return None, None
+    t = threshold_otsu(vals)
+    bed = (field > t) & disk
+    k = int(np.ceil(2 * kernel_radius / abs(grid.hx))) + 1
+    core = ndimage.binary_erosion(bed, iterations=k) & (np.hypot(X, Y) < R - 2 * d)
+    use = core if core.sum() >= 10 else bed
+    bulk = float(np.median(field[use]))
+    return bulk, 0.5 * bulk
+
+
+def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, central_fraction: float = 0.5,
+                         origin: str | None = None) -> FreeSurface:
+    """The time-averaged free surface of particle, tracer or photo data (method in this module's docstring).
+
+    Args:
+        data: from ``read_particle_data``.
+        scene: a ``jaxdrum.Scene``: its drum radius R and length L (m) and particle diameter d (m,
+            used where the data carry no radius, and for the grid, kernel and margins); its fill
+            is not used (the measured fill is reported).
+        clockwise: the drum turned clockwise seen from +z (bed rising to the left): mirror x -> -x.
+        central_fraction: the central part of the length whose particles make the azimuthal profile.
+        origin: what the data are, for the provenance ("DEM output", "measurement"); default by kind.
+
+    Returns a ``FreeSurface`` (metres, degrees). Raises ``InputError`` (one line) when no particle
+    lies in the drum, no surface is found, or the bed rises to the left without ``clockwise``.
+    """
+    R, L, d_scene = _scene_drum(scene)
+    src = data.source or "particle data"
+    if not (0.0 < central_fraction <= 1.0):
+        raise InputError(f"central_fraction = {central_fraction!r}: must be in (0, 1]")
+    if clockwise:
+        data = data.mirrored()
+    if origin is None:
+        origin = {"lammps": "simulation output (LAMMPS dump)", "csv": "particle snapshots (origin not stated)",
+                  "tracer": "measurement (positron emission particle tracking)", "image": "measurement (photo)"}[data.kind]
+    if data.kind == "image":
+        return _from_image(data, R, L, d_scene, src, clockwise, origin)
+    pos = data.positions
+    if data.radius is not None:
+        rad = data.radius
+        d = 2.0 * float(np.mean(rad)) if np.all(rad > 0) else d_scene
+    else:
+        rad = np.full(len(pos), 0.5 * d_scene)
+        d = d_scene
+    a = 0.5 * d
+    r_xy = np.hypot(pos[:, 0], pos[:, 1])
+    tol = 0.5 * d
+    ind = (r_xy <= R + tol) & (pos[:, 2] >= -tol) & (pos[:, 2] <= L + tol)
+    if not ind.any():
+        lo, hi = pos.min(axis=0), pos.max(axis=0)
+        raise InputError(
+            f"{src}: no particles inside the drum (R = {R:g} m, 0 <= z <= L = {L:g} m) in any of {data.n_frames} frame(s); "
+            f"the data span x {lo[0]:g}..{hi[0]:g}, y {lo[1]:g}..{hi[1]:g}, z {lo[2]:g}..{hi[2]:g}: coordinates must be metres with the axis at x = y = 0"
+        )
+    pos, rad = pos[ind], rad[ind]
+    frame = data.frame[ind]
+    nf = data.n_frames
+    tracer = data.kind == "tracer"
+    w_all = data.weight[ind] if tracer else (4.0 / 3.0) * np.pi * rad**3
+    unit = "time blocks" if tracer else "frames"
+    h = max(d / 4.0, 2.0 * R / MAX_CELLS)
+    n = int(np.ceil(2 * R / h)) + 2
+    grid = _Grid(-0.5 * (n - 1) * h, -0.5 * (n - 1) * h, h, h, n, n)
+    z0, z1 = 0.5 * L * (1 - central_fraction), 0.5 * L * (1 + central_fraction)
+    sel = (pos[:, 2] >= z0) & (pos[:, 2] <= z1)
+    if not sel.any():
+        raise InputError(f"{src}: no particles in the central part of the drum, {z0:g} <= z <= {z1:g} m (central_fraction {central_fraction:g})")
+    ka = a
+    if tracer:
+        ka = max(a, R * np.sqrt(100.0 / sel.sum()))
+    kern = _kernel(ka, h)
+    slab = z1 - z0
+    per = _deposit(pos[sel, 0], pos[sel, 1], w_all[sel], frame[sel], nf, grid, kern)
+    if tracer:
+        tot = np.bincount(frame, weights=w_all, minlength=nf)  # time per block (s), whole length
+        per = per / (h * h * slab * np.where(tot > 0, tot, 1.0))[:, None, None]
+    else:
+        per = per / (h * h * slab)
+    present = np.bincount(frame[sel], minlength=nf) > 0
+    mean = per[present].mean(axis=0)
+    bulk, level = _bulk_and_level(mean, grid, R, d, ka)
+    if bulk is None or not bulk > 0:
+        raise InputError(f"{src}: the field of the central part is uniform: no bed and no free surface to find")
+    margin = 1.5 * d
+    P = _surface_line(mean, grid, level, R, margin)
+    if P is None:
+        raise InputError(f"{src}: no free surface: the {'occupancy' if tracer else 'solids fraction'} never crosses half its bulk value inside the drum")
+    feats = _features(P, R)
+    if feats["x_end"] < feats["x_start"]:
+        raise InputError(
+            f"{src}: the bed rises to the left (shoulder at x = {feats['x_end']:.4g} m, toe at x = {feats['x_start']:.4g} m): "
+            f"the drum turns {'counter-clockwise' if clockwise else 'clockwise'} seen from +z; "
+            f"{'drop' if clockwise else 'pass'} --clockwise (clockwise={not clockwise}) to mirror it"
+        )
+    n_pts = int(np.clip(round(_arclength(P)[-1] / d), 21, 201))
+    Q = _resample(P, n_pts)
+    lines, fts = [], []
+    for f in range(nf):
+        Pf = _surface_line(per[f], grid, level, R, margin) if present[f] else None
+        lines.append(Pf)
+        fts.append(_features(Pf, R) if Pf is not None else None)
+    floor = h / np.sqrt(12.0)
+    off = _normal_offsets(Q, lines)
+    sigma = _sem(off, floor)
+    n_used = sum(p is not None for p in lines)
+    sig = {}
+    for k in feats:
+        vals = np.array([ft[k] if ft is not None else np.nan for ft in fts])
+        fl = 0.0 if k == "fill" else (0.0 if k.startswith("repose") else floor)
+        sig[k] = float(_sem(vals[:, None], fl)[0])
+
+    # axial profile: slabs over the whole length, the column at x = x_mid
+    wz = max(2.0 * d, L / 40.0)
+    n_slabs = max(3, int(L // wz))
+    edges = np.linspace(0.0, L, n_slabs + 1)
+    xm = feats["x_mid"]
+    half = ka + 3 * h
+    ncol = 2 * int(np.ceil(half / h)) + 1
+    sgrid = _Grid(xm - (ncol // 2) * h, grid.y0, h, h, ncol, n)
+    strip = np.abs(pos[:, 0] - xm) <= half + ka
+    zs = np.clip(np.searchsorted(edges, pos[strip, 2], side="right") - 1, 0, n_slabs - 1)
+    grp = zs * nf + frame[strip]
+    F = _deposit(pos[strip, 0], pos[strip, 1], w_all[strip], grp, n_slabs * nf, sgrid, kern).reshape(n_slabs, nf, n, ncol)
+    if tracer:
+        F = F / (h * h * np.diff(edges)[:, None, None, None] * np.where(tot > 0, tot, 1.0)[None, :, None, None])
+    else:
+        F = F / (h * h * np.diff(edges)[:, None, None, None])
+    cnt = np.bincount(grp, minlength=n_slabs * nf).reshape(n_slabs, nf) > 0
+    j = ncol // 2  # the column centred on x_mid
+    ymean, yper = np.full(n_slabs, np.nan), np.full((nf, n_slabs), np.nan)
+    for s in range(n_slabs):
+        if cnt[s].any():
+            ymean[s] = _crossing(F[s][cnt[s]].mean(axis=0)[:, j], grid.yc, level, feats["y_mid"])
+        for f in range(nf):
+            if cnt[s, f]:
+                yper[f, s] = _crossing(F[s, f][:, j], grid.yc, level, feats["y_mid"])
+    good = np.isfinite(ymean)
+    if not good.any():
+        raise InputError(f"{src}: no axial slab has a surface crossing at x = x_mid = {xm:.4g} m")
+    zc = 0.5 * (edges[1:] + edges[:-1])
+    sig_ax = _sem(yper, floor)
+    # density in the (z, y) plane near x_mid, for the figure
+    nz_img = max(n_slabs * 2, 20)
+    zgrid = _Grid(0.5 * L / nz_img, grid.y0, L / nz_img, h, nz_img, n)
+    near = np.abs(pos[:, 0] - xm) <= max(d, 2 * h)
+    A = _deposit(pos[near, 2], pos[near, 1], w_all[near], np.zeros(near.sum(), np.int64), 1, zgrid, np.ones((1, 1)))[0]
+    settings = {
+        "cell_size_m": h, "kernel_radius_m": ka, "particle_diameter_m": d, "central_z_m": [z0, z1],
+        "central_fraction": central_fraction, "wall_margin_m": margin, "slab_width_m": float(L / n_slabs),
+        "n_slabs": n_slabs, "slabs_without_surface": int((~good).sum()), "points_in_drum": int(ind.sum()),
+        "points_outside_drum": int((~ind).sum()), "n_profile_points": n_pts,
+    }
+    return FreeSurface(
+        x=Q[:, 0], y=Q[:, 1], sigma=sigma, z=zc[good], y_axial=ymean[good] + R, sigma_axial=sig_ax[good],
+        **{k: float(v) for k, v in feats.items()}, sigmas=sig, radius=R, length=L, particle_diameter=d,
+        n_frames=int(present.sum()), unit=unit, n_used=n_used, mirrored=bool(clockwise), kind=data.kind, source=data.source,
+        origin=origin, bulk=bulk, level=level, field=mean, field_x=grid.xc, field_y=grid.yc,
+        axial_field=A / max(A.max(), 1e-300), axial_z=zgrid.xc, axial_y=zgrid.yc, settings=settings,
+    )
+
+
+def _crossing(col, yc, level, y_ref):
+    """Height where the column falls through ``level`` going up (the crossing nearest y_ref), or NaN."""
+    above = col >= level
+    i = np.flatnonzero(above[:-1] & ~above[1:])
+    if len(i) == 0:
+        return np.nan
+    y = yc[i] + (col[i] - level) / (col[i] - col[i + 1]) * (yc[i + 1] - yc[i])
+    return float(y[np.argmin(np.abs(y - y_ref))])
+
+
+def _from_image(data: ParticleData, R, L, d, src, mirrored, origin) -> FreeSurface:
+    from skimage.filters import threshold_otsu
+
+    g = data.image
+    cx, cy = data.centre_px
+    rpx = data.radius_px
+    s = R / rpx
+    hgt, wid = g.shape
+    grid = _Grid(-cx * s, cy * s, s, -s, wid, hgt)
+    X, Y = np.meshgrid(grid.xc, grid.yc)
+    r = np.hypot(X, Y)
+    inner = r < R - 2 * s
+    t = float(threshold_otsu(g[inner]))
+    bottom = inner & (Y < -0.7 * R)
+    bright = float(np.mean(g[bottom])) > t if bottom.any() else True
+    field = g.copy() if bright else -g
+    level = t if bright else -t
+    air = float(field[inner].min())
+    field[~(r < R)] = air
+    margin = 3 * s
+    P = _surface_line(field, grid, level, R, margin)
+    if P is None:
+        raise InputError(f"{src}: no bed/air boundary inside the drum circle (Otsu threshold {t:.3g})")
+    feats = _features(P, R)
+    if feats["x_end"] < feats["x_start"]:
+        raise InputError(
+            f"{src}: the bed rises to the left (shoulder at x = {feats['x_end']:.4g} m, toe at x = {feats['x_start']:.4g} m): "
+            f"{'drop' if mirrored else 'pass'} --clockwise (clockwise={not mirrored}) to mirror it"
+        )
+    n_pts = int(np.clip(round(_arclength(P)[-1] / (4 * s)), 21, 201))
+    Q = _resample(P, n_pts)
+    floor = s / np.sqrt(12.0)
+    sig = {k: (0.0 if k == "fill" or k.startswith("repose") else floor) for k in feats}
+    settings = {"pixel_size_m": s, "otsu_threshold": t, "bed_is_bright": bool(bright), "wall_margin_m": margin,
+                "centre_px": list(data.centre_px), "radius_px": rpx, "n_profile_points": n_pts}
+    return FreeSurface(
+        x=Q[:, 0], y=Q[:, 1], sigma=np.full(n_pts, floor), z=None, y_axial=None, sigma_axial=None,
+        **{k: float(v) for k, v in feats.items()}, sigmas=sig, radius=R, length=L, particle_diameter=d,
+        n_frames=1, unit="photo", n_used=1, mirrored=bool(mirrored), kind="image", source=data.source, origin=origin,
+        bulk=t, level=t, field=g, field_x=grid.xc, field_y=grid.yc, settings=settings,
+    )
