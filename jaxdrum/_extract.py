@@ -10,22 +10,27 @@ right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
    and Eq. [2] of the paper puts the azimuthal Zik surface at the middle, z = L/2), are deposited
    on a square grid of the cross-section (cell h = max(d/4, 2R/400)) as spheres: each centre's
    volume (4/3) pi a^3 is spread over the cells by the sphere's projected chord length
-   2 sqrt(a^2 - rho^2) (a = mean particle radius, normalised on the grid), and divided by
-   h^2 times the slab length: a solids fraction phi(x, y), one per frame, and their mean. A
-   tracer location deposits its residence time the same way (kernel radius the larger of the
-   particle radius and R sqrt(100 / n), n the locations in the slab, so that a kernel holds ~100
-   of them), normalised by the total time: an occupancy density (1/m^3).
+   2 sqrt(a^2 - rho^2) (a = mean particle radius, normalised on the grid), smoothed by a
+   Gaussian of d/4, and divided by h^2 times the slab length: a solids fraction phi(x, y), one
+   per frame, and their mean. Near the shell the kernel reaches where no centre can lie
+   (r > R - a); the field is divided by the fraction of each cell's kernel that lies where
+   centres can (normalised convolution), so the bed keeps its bulk value up to the wall and the
+   level set is not pulled in there. A tracer location deposits its residence time the same way
+   (kernel radius the larger of the particle radius and R sqrt(100 / n), n the locations in the
+   slab, so that a kernel holds ~100 of them), normalised by the total time: an occupancy
+   density (1/m^3).
 2. **Bulk value and level.** An Otsu threshold (scikit-image) splits the drum's cells into bed and
    air; the bulk value is the median field over bed cells at least two kernel radii inside the
    bed and 2 d inside the shell; the surface is the contour of the mean field at half that
    bulk value (``skimage.measure.find_contours``, linear interpolation between cells). For a
    photo, the grey levels inside the drum circle are the field and the Otsu threshold between
    bed and air is the level.
-3. **Free surface.** The contour's points farther than a wall margin (1.5 d; a photo: 3 pixels)
+3. **Free surface.** The contour's points farther than a wall margin (1.2 d; a photo: 3 pixels)
    from the shell are the free surface; the longest such run is kept and oriented from the toe
-   (lower end) to the shoulder (upper end); each end is extended along a line fitted over its
-   last 3 margins of arc to the shell r = R. The profile points are this curve resampled evenly
-   in arc length, about one point per particle diameter (21 to 201 points).
+   (lower end) to the shoulder (upper end); each end is continued to the shell r = R along a
+   parabola fitted (in the frame of its least-squares line) over its last 3 margins of arc. The
+   profile points are this curve resampled evenly in arc length, about one point per particle
+   diameter (21 to 201 points).
 4. **Features.** Inflection point (x_mid, y_mid): the point of the profile closest to the axis
    (vertex of a parabola fitted to r^2(s) within +-10 % of the arc length s of the closest
    sample). Shoulder (x_end, y_end) and toe (x_start, y_start): the ends on the shell. Dynamic
@@ -55,6 +60,9 @@ from ._particles import ParticleData
 
 #: grid cells across the drum diameter at most
 MAX_CELLS = 400
+#: wall margin (particle diameters) and end-fit window (margins)
+_MARGIN = 1.2
+_WINDOW = 3.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,8 +158,18 @@ class _Grid:
         return np.c_[self.x0 + rc[:, 1] * self.hx, self.y0 + rc[:, 0] * self.hy]
 
 
-def _kernel(a: float, h: float) -> np.ndarray:
-    """Projected sphere of radius a (chord length 2 sqrt(a^2 - rho^2)) on cells of size h, sum 1."""
+def _kernel(a: float, h: float, smoothing: float = 0.0) -> np.ndarray:
+    """Projected sphere of radius a (chord length 2 sqrt(a^2 - rho^2)) on cells of size h,
+    convolved with a Gaussian of standard deviation ``smoothing`` (m); sum 1."""
+    k = _sphere_kernel(a, h)
+    if smoothing > 0.25 * h:
+        from scipy.ndimage import gaussian_filter
+
+        k = gaussian_filter(np.pad(k, int(np.ceil(3 * smoothing / h))), smoothing / h, mode="constant", truncate=3.0)
+    return k / k.sum()
+
+
+def _sphere_kernel(a: float, h: float) -> np.ndarray:
     m = int(np.ceil(a / h))
     if a < 0.5 * h:
         return np.ones((1, 1))
@@ -177,6 +195,23 @@ def _deposit(x, y, w, group, n_groups, grid: _Grid, kernel) -> np.ndarray:
     if kernel.size == 1:
         return H
     return np.clip(fftconvolve(H, kernel[None], mode="same", axes=(1, 2)), 0.0, None)
+
+
+def _coverage(grid: _Grid, R_centres: float, kernel) -> np.ndarray:
+    """Fraction of each cell's kernel footprint where a centre can lie (r < R_centres): the
+    normalisation that keeps the field at its bulk value up to the shell (normalised convolution)."""
+    from scipy.signal import fftconvolve
+
+    X, Y = np.meshgrid(grid.xc, grid.yc)
+    allowed = (np.hypot(X, Y) < R_centres).astype(float)
+    if kernel.size == 1:
+        return allowed
+    return np.clip(fftconvolve(allowed, kernel, mode="same"), 0.0, 1.0)
+
+
+def _normalise(F, cover):
+    """F / coverage where the coverage is above 0.25 (inside the shell), F elsewhere."""
+    return np.where(cover > 0.25, F / np.maximum(cover, 0.25), F)
 
 
 # --------------------------------------------------------------------------- curve geometry
@@ -231,16 +266,41 @@ def _surface_line(field, grid: _Grid, level: float, R: float, margin: float):
     if best[0, 1] > best[-1, 1]:
         best = best[::-1]
     s = _arclength(best)
-    win = 3.0 * margin
+    win = _WINDOW * margin
     head = best[s <= min(win, s[-1] / 4) + 1e-15]
     tail = best[s >= s[-1] - min(win, s[-1] / 4) - 1e-15]
     if len(head) < 2:
         head = best[:2]
     if len(tail) < 2:
         tail = best[-2:]
-    toe = _to_shell(best[0], -_direction(head), R)
-    shoulder = _to_shell(best[-1], _direction(tail), R)
-    return np.vstack([toe, best, shoulder])
+    toe = _extend(head[::-1], R, margin)
+    shoulder = _extend(tail, R, margin)
+    return np.vstack([toe[::-1], best, shoulder])
+
+
+def _extend(Q, R, margin):
+    """Points continuing the end Q[-1] of the run Q (ordered towards that end) to the shell r = R:
+    a parabola fitted in the frame of Q's total-least-squares line (a straight line where the fit
+    is poor or never reaches the shell)."""
+    u = _direction(Q)
+    line = _to_shell(Q[-1], u, R)[None]
+    if len(Q) < 5:
+        return line
+    v = np.array([-u[1], u[0]])
+    c = Q.mean(axis=0)
+    a, b = (Q - c) @ u, (Q - c) @ v
+    k2, k1, k0 = np.polyfit(a, b, 2)
+    reach = float(np.hypot(*(line[0] - Q[-1])))
+    t = np.linspace(a[-1], a[-1] + 2.0 * reach + 2.0 * margin, 400)
+    pts = c + np.outer(t, u) + np.outer(k2 * t * t + k1 * t + k0, v)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    out = np.flatnonzero(r >= R)
+    if len(out) == 0 or out[0] == 0:
+        return line
+    j = out[0]
+    f = (R - r[j - 1]) / (r[j] - r[j - 1])
+    end = pts[j - 1] + f * (pts[j] - pts[j - 1])
+    return np.vstack([pts[1:j], end])
 
 
 def _bed_area(P, R):
@@ -333,7 +393,7 @@ def _bulk_and_level(field, grid: _Grid, R, d, kernel_radius):
 
 
 def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, central_fraction: float = 0.5,
-                         origin: str | None = None) -> FreeSurface:
+                         origin: str | None = None, smoothing: float | None = None) -> FreeSurface:
     """The time-averaged free surface of particle, tracer or photo data (method in this module's docstring).
 
     Args:
@@ -344,6 +404,8 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
         clockwise: the drum turned clockwise seen from +z (bed rising to the left): mirror x -> -x.
         central_fraction: the central part of the length whose particles make the azimuthal profile.
         origin: what the data are, for the provenance ("DEM output", "measurement"); default by kind.
+        smoothing: standard deviation (m) of the Gaussian that smooths the field on top of the
+            sphere kernel; default a quarter of a particle diameter.
 
     Returns a ``FreeSurface`` (metres, degrees). Raises ``InputError`` (one line) when no particle
     lies in the drum, no surface is found, or the bed rises to the left without ``clockwise``.
@@ -392,9 +454,11 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     ka = a
     if tracer:
         ka = max(a, R * np.sqrt(100.0 / sel.sum()))
-    kern = _kernel(ka, h)
+    smooth = 0.25 * d if smoothing is None else float(smoothing)
+    kern = _kernel(ka, h, smooth)
     slab = z1 - z0
     per = _deposit(pos[sel, 0], pos[sel, 1], w_all[sel], frame[sel], nf, grid, kern)
+    per = _normalise(per, _coverage(grid, R - a, kern)[None])
     if tracer:
         tot = np.bincount(frame, weights=w_all, minlength=nf)  # time per block (s), whole length
         per = per / (h * h * slab * np.where(tot > 0, tot, 1.0))[:, None, None]
@@ -405,7 +469,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     bulk, level = _bulk_and_level(mean, grid, R, d, ka)
     if bulk is None or not bulk > 0:
         raise InputError(f"{src}: the field of the central part is uniform: no bed and no free surface to find")
-    margin = 1.5 * d
+    margin = _MARGIN * d
     P = _surface_line(mean, grid, level, R, margin)
     if P is None:
         raise InputError(f"{src}: no free surface: the {'occupancy' if tracer else 'solids fraction'} never crosses half its bulk value inside the drum")
@@ -444,7 +508,8 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     strip = np.abs(pos[:, 0] - xm) <= half + ka
     zs = np.clip(np.searchsorted(edges, pos[strip, 2], side="right") - 1, 0, n_slabs - 1)
     grp = zs * nf + frame[strip]
-    F = _deposit(pos[strip, 0], pos[strip, 1], w_all[strip], grp, n_slabs * nf, sgrid, kern).reshape(n_slabs, nf, n, ncol)
+    F = _deposit(pos[strip, 0], pos[strip, 1], w_all[strip], grp, n_slabs * nf, sgrid, kern)
+    F = _normalise(F, _coverage(sgrid, R - a, kern)[None]).reshape(n_slabs, nf, n, ncol)
     if tracer:
         F = F / (h * h * np.diff(edges)[:, None, None, None] * np.where(tot > 0, tot, 1.0)[None, :, None, None])
     else:
@@ -469,7 +534,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     near = np.abs(pos[:, 0] - xm) <= max(d, 2 * h)
     A = _deposit(pos[near, 2], pos[near, 1], w_all[near], np.zeros(near.sum(), np.int64), 1, zgrid, np.ones((1, 1)))[0]
     settings = {
-        "cell_size_m": h, "kernel_radius_m": ka, "particle_diameter_m": d, "central_z_m": [z0, z1],
+        "cell_size_m": h, "kernel_radius_m": ka, "smoothing_m": smooth, "particle_diameter_m": d, "central_z_m": [z0, z1],
         "central_fraction": central_fraction, "wall_margin_m": margin, "slab_width_m": float(L / n_slabs),
         "n_slabs": n_slabs, "slabs_without_surface": int((~good).sum()), "points_in_drum": int(ind.sum()),
         "points_outside_drum": int((~ind).sum()), "n_profile_points": n_pts,
