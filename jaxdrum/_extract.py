@@ -16,8 +16,8 @@ right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
    (r > R - a); the field is divided by the fraction of each cell's kernel that lies where
    centres can (normalised convolution), so the bed keeps its bulk value up to the wall and the
    level set is not pulled in there. A tracer location deposits its residence time the same way
-   (kernel radius the larger of the particle radius and R sqrt(100 / n), n the locations in the
-   slab, so that a kernel holds ~100 of them), normalised by the total time: an occupancy
+   (kernel radius the larger of the particle radius and R sqrt(300 / n), n the locations in the
+   slab, so that a kernel holds ~300 of them), normalised by the total time: an occupancy
    density (1/m^3).
 2. **Bulk value and level.** An Otsu threshold (scikit-image) splits the drum's cells into bed and
    air; the bulk value is the median field over bed cells at least two kernel radii inside the
@@ -39,7 +39,8 @@ right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
    the arc, is reported too). Measured fill: the area of the cross-section below the surface
    (bounded by the profile and the shell arc through the drum bottom) / (pi R^2).
 5. **Axial profile.** Axial slabs of width max(2 d, L/40) across 0 <= z <= L; in each, the field
-   of a strip around x = x_mid is built the same way and the surface height is where the column
+   of a strip around x = x_mid is built the same way (normalised by the slab's length where
+   centres can lie, a from the end walls) and the surface height is where the column
    at x_mid falls through half the bulk value (the crossing nearest y_mid), reported as the
    height above the drum bottom, y + R (Eq. [2]).
 6. **Uncertainty.** Every step is repeated on each frame (tracer: each time block) alone. sigma of
@@ -63,6 +64,8 @@ MAX_CELLS = 400
 #: wall margin (particle diameters) and end-fit window (margins)
 _MARGIN = 1.2
 _WINDOW = 3.0
+#: tracer locations per kernel area (pi R^2 / n_slab per location)
+_TRACER_COUNT = 300.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -453,7 +456,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
         raise InputError(f"{src}: no particles in the central part of the drum, {z0:g} <= z <= {z1:g} m (central_fraction {central_fraction:g})")
     ka = a
     if tracer:
-        ka = max(a, R * np.sqrt(100.0 / sel.sum()))
+        ka = max(a, R * np.sqrt(_TRACER_COUNT / sel.sum()))
     smooth = 0.25 * d if smoothing is None else float(smoothing)
     kern = _kernel(ka, h, smooth)
     slab = z1 - z0
@@ -510,10 +513,13 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     grp = zs * nf + frame[strip]
     F = _deposit(pos[strip, 0], pos[strip, 1], w_all[strip], grp, n_slabs * nf, sgrid, kern)
     F = _normalise(F, _coverage(sgrid, R - a, kern)[None]).reshape(n_slabs, nf, n, ncol)
+    # the length of each slab where centres can lie (a from the end walls): the end slabs are not
+    # diluted by the layer next to the wall that no centre reaches
+    span = np.clip(np.minimum(edges[1:], L - a) - np.maximum(edges[:-1], a), 0.25 * np.diff(edges), None)
     if tracer:
-        F = F / (h * h * np.diff(edges)[:, None, None, None] * np.where(tot > 0, tot, 1.0)[None, :, None, None])
+        F = F / (h * h * span[:, None, None, None] * np.where(tot > 0, tot, 1.0)[None, :, None, None])
     else:
-        F = F / (h * h * np.diff(edges)[:, None, None, None])
+        F = F / (h * h * span[:, None, None, None])
     cnt = np.bincount(grp, minlength=n_slabs * nf).reshape(n_slabs, nf) > 0
     j = ncol // 2  # the column centred on x_mid
     ymean, yper = np.full(n_slabs, np.nan), np.full((nf, n_slabs), np.nan)
