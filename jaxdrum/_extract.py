@@ -535,10 +535,10 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     zc = 0.5 * (edges[1:] + edges[:-1])
     sig_ax = _sem(yper, floor)
     # density in the (z, y) plane near x_mid, for the figure
-    nz_img = max(n_slabs * 2, 20)
+    nz_img = max(int(round(L / h)), 20)
     zgrid = _Grid(0.5 * L / nz_img, grid.y0, L / nz_img, h, nz_img, n)
-    near = np.abs(pos[:, 0] - xm) <= max(d, 2 * h)
-    A = _deposit(pos[near, 2], pos[near, 1], w_all[near], np.zeros(near.sum(), np.int64), 1, zgrid, np.ones((1, 1)))[0]
+    near = np.abs(pos[:, 0] - xm) <= 2 * d
+    A = _deposit(pos[near, 2], pos[near, 1], w_all[near], np.zeros(near.sum(), np.int64), 1, zgrid, kern)[0]
     settings = {
         "cell_size_m": h, "kernel_radius_m": ka, "smoothing_m": smooth, "particle_diameter_m": d, "central_z_m": [z0, z1],
         "central_fraction": central_fraction, "wall_margin_m": margin, "slab_width_m": float(L / n_slabs),

@@ -111,7 +111,8 @@ def surface_figures(s: FreeSurface) -> dict:
     if s.z is not None:
         fig, ax = plt.subplots(figsize=(7, 4))
         ext = [0, s.length * cm, (s.axial_y[0] + s.radius) * cm, (s.axial_y[-1] + s.radius) * cm]
-        ax.imshow(s.axial_field, origin="lower", extent=ext, cmap="Greys", aspect="auto", interpolation="nearest")
+        im = ax.imshow(s.axial_field, origin="lower", extent=ext, cmap="Greys", aspect="auto", interpolation="nearest", vmin=0)
+        fig.colorbar(im, ax=ax, label=f"{'occupancy' if s.kind == 'tracer' else 'particle density'} within 2 d of x_mid (normalised)", shrink=0.85)
         ax.errorbar(s.z * cm, s.y_axial * cm, yerr=2 * s.sigma_axial * cm, fmt="o-", color="crimson", ms=3,
                     label="surface height at x = x_mid (+-2 sigma)")
         ax.axhline((s.y_mid + s.radius) * cm, color="navy", ls=":", lw=1, label=f"y_mid + R = {(s.y_mid + s.radius) * cm:.2f} cm (azimuthal)")
