@@ -275,7 +275,7 @@ def read_tracer(path: str | os.PathLike, text: str | None = None, n_blocks: int 
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0)) + 1
-        raise InputError(f"{p}: line {rows[k] + 1}: t = {t[k]!r} s does not increase (previous {t[k - 1]!r} s); a trajectory must be in time order")
+        raise InputError(f"{p}: line {rows[k] + 1}: t = {float(t[k])!r} s does not increase (previous {float(t[k - 1])!r} s); a trajectory must be in time order")
     w = np.empty(n)
     w[1:-1] = 0.5 * (t[2:] - t[:-2])
     w[0], w[-1] = 0.5 * dt[0], 0.5 * dt[-1]

@@ -10,6 +10,11 @@ _EXTRA_TABLES = ("dem", "fit", "experiment", "surface")
 
 
 def _cmd_surface(args) -> int:
+    try:
+        import skimage  # noqa: F401
+    except ImportError:
+        print("jaxdrum surface: needs scikit-image: pip install 'jaxdrum[surface]' (or scikit-image)", file=sys.stderr)
+        return 1
     from ._extract import extract_free_surface
     from ._particles import read_particle_data
     from ._scene import load_scene
