@@ -156,6 +156,9 @@ def read_lammps_dump(path: str | os.PathLike, text: str | None = None) -> Partic
     p = Path(path)
     text = _read_text(p) if text is None else text
     lines = text.split("\n")
+    if "ITEM: UNITS" in text or "ITEM: TIME\n" in text:  # dump_modify units/time yes: one value each, dropped
+        drop = {j for i, ln in enumerate(lines) if ln.strip() in ("ITEM: UNITS", "ITEM: TIME") for j in (i, i + 1)}
+        lines = [ln for i, ln in enumerate(lines) if i not in drop]
     starts = [i for i, ln in enumerate(lines) if ln.startswith("ITEM: TIMESTEP")]
     if not starts:
         what = "empty file" if not text.strip() else "no 'ITEM: TIMESTEP' line"

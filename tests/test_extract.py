@@ -40,26 +40,19 @@ def known():
     t = np.linspace(0, 1, len(curve))
     tt = np.linspace(0, 1, 40001)
     dense = np.c_[np.interp(tt, t, curve[:, 0]), np.interp(tt, t, curve[:, 1])]
-    te, ts = np.arctan2(curve[-1, 1], curve[-1, 0]), np.arctan2(curve[0, 1], curve[0, 0])
-    while ts > te:
-        ts -= 2 * np.pi
-    arc = np.linspace(te, ts, 600)
-    # the bed (below the curve, inside the shell) rasterised at R/2000 = d/80 for fast point tests
-    from skimage import draw
-
-    poly = np.vstack([curve, np.c_[R * np.cos(arc), R * np.sin(arc)]])
-    n = 4001
-    bed = np.zeros((n, n), bool)
-    rr, cc = draw.polygon((poly[:, 1] + R) / (2 * R) * (n - 1), (poly[:, 0] + R) / (2 * R) * (n - 1), shape=bed.shape)
-    bed[rr, cc] = True
+    # the bed: inside the shell, below the curve where it runs (it rises monotonically in x from a
+    # toe in the lower-left quadrant), the whole column right of the shoulder (x > x_end)
+    assert np.all(np.diff(curve[:, 0]) > 0) and curve[0, 0] < 0 and curve[0, 1] < 0 and curve[-1, 0] > 0
+    bed = (curve[:, 0], curve[:, 1])
     feats = {k: float(getattr(s, k)) * R for k in ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start")}
     return dict(curve=curve, tree=cKDTree(dense), bed=bed, fill=float(s.fill), **feats)
 
 
 def _in_bed(known, P):
-    n = known["bed"].shape[0]
-    ij = np.clip(np.rint((P[:, :2] + R) / (2 * R) * (n - 1)).astype(int), 0, n - 1)
-    return known["bed"][ij[:, 1], ij[:, 0]] & (np.hypot(P[:, 0], P[:, 1]) < R - D / 2) & (P[:, 2] > D / 2) & (P[:, 2] < L - D / 2)
+    cx, cy = known["bed"]
+    x, y = P[:, 0], P[:, 1]
+    below = np.where(x > cx[-1], True, (x >= cx[0]) & (y < np.interp(x, cx, cy)))
+    return below & (np.hypot(P[:, 0], P[:, 1]) < R - D / 2) & (P[:, 2] > D / 2) & (P[:, 2] < L - D / 2)
 
 
 def _packing(known, rng, n_frames=8):
