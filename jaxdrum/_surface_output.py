@@ -83,7 +83,7 @@ def surface_figures(s: FreeSurface) -> dict:
     ext = [s.field_x[0] * cm, s.field_x[-1] * cm, s.field_y[0] * cm, s.field_y[-1] * cm]
     label = {"tracer": "occupancy (normalised)", "image": "grey level"}.get(s.kind, "solids fraction")
     fld = s.field / s.bulk if s.kind == "tracer" else s.field
-    im = ax.imshow(fld, origin="lower" if s.field_y[-1] > s.field_y[0] else "upper", extent=ext, cmap="Greys",
+    im = ax.imshow(fld, origin="lower", extent=ext, cmap="gray" if s.kind == "image" else "Greys",  # row i at field_y[i]
                    interpolation="nearest", vmin=0)
     fig.colorbar(im, ax=ax, label=label, shrink=0.8)
     phi = np.linspace(0, 2 * np.pi, 400)
