@@ -314,6 +314,7 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
     """
     if not isinstance(data, Mapping):
         raise InputError(f"a scene must be a table of tables, got {type(data).__name__}")
+    extra_tables = tuple(extra_tables) + ("dem",) * ("dem" not in extra_tables)  # [dem]: read by jaxdrum dem (_dem.py)
     tables = tuple(INPUT_KEYS) + ("simulate", "sweep") + tuple(extra_tables)
     given: dict[str, float] = {}
     extra: dict[str, Any] = {}

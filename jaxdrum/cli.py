@@ -111,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     sens.add_argument("--no-figures", action="store_true", help="write no bar chart")
     sens.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     sens.set_defaults(func=_cmd_sensitivity)
+    from ._dem_cli import register as register_dem; register_dem(sub)
     for ep in entry_points(group="jaxdrum.commands"):
         ep.load()(sub)
     return parser

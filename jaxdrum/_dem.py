@@ -1,0 +1,422 @@
+"""A DEM drum on LAMMPS: the ``[dem]`` table, the LAMMPS input writer and the driver of ``jaxdrum dem``.
+
+One scene file describes the continuum model and the DEM run of the same drum: R and L come from
+``[drum]``, the particle diameter d, density rho_p and bulk solids fraction phi from
+``[material]``, the fill and speed from ``[operation]``, gravity from ``[environment]``; the
+contact parameters and run lengths from ``[dem]`` (``DEM_KEYS``: defaults, ranges, units).
+
+Model (LAMMPS ``pair_style granular``, Hertz contact with material parameters):
+- normal force ``hertz/material E e nu``: F_n = (4/3) E* sqrt(R*) delta^(3/2) with
+  1/E* = 2 (1 - nu^2) / E for identical spheres (and the same E, nu for the walls), viscous
+  damping set from the restitution coefficient e (``damping coeff_restitution``);
+- tangential ``mindlin`` with the stiffness from E, nu and Coulomb friction mu (particle-particle
+  ``friction``, cylindrical shell ``wall_friction``, end walls ``end_wall_friction``: the end-wall
+  friction is what makes the axial profile curve);
+- walls: the shell (``region cylinder ... open 1 open 2``) and the two end walls (``region plane``)
+  are separate ``fix wall/gran/region`` walls, all rotating rigidly about the z axis at omega
+  (``rotate v_theta``, theta = omega t, counter-clockwise seen from +z, so the bed rises on the
+  x > 0 side, the jaxdrum convention); gravity along -y.
+
+Particle count: N = fill * pi R^2 L * phi / (pi d^3 / 6), inserted at random without overlap in the
+drum and left to fall while the drum turns (part of the settling revolutions).
+
+Time step: the Rayleigh time of a Hertz contact (Li, Xu & Thornton 2005, Powder Technol. 160, 219;
+Thornton 2015, "Granular Dynamics, Contact Mechanics and Particle System Simulations", ch. 9),
+t_R = pi r sqrt(rho_p / G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu)), r = d / 2, times
+``time_step_fraction`` (default 0.15; common practice is 0.1-0.3 t_R), then shortened so that a
+revolution is a whole number of frames of whole steps.
+
+SI units throughout (m, s, kg, Pa, rad/s). Everything this writes is DEM output, not measurement.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gzip
+import json
+import math
+import re
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+from ._errors import InputError, did_you_mean
+from ._validate import Range, show
+
+DEM_DUMP = "dump.drum.gz"
+DEM_INPUT = "in.drum"
+
+
+@dataclasses.dataclass(frozen=True)
+class _Key:
+    default: Any
+    range: Range
+    integer: bool = False
+    doc: str = ""
+
+
+#: The ``[dem]`` keys: default, valid range (SI units) and meaning. ``time_step`` has no default
+#: value: it is ``time_step_fraction`` times the Rayleigh time unless given.
+DEM_KEYS: dict[str, _Key] = {
+    "friction": _Key(0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-particle Coulomb friction (-)"),
+    "wall_friction": _Key(0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-shell friction (-)"),
+    "end_wall_friction": _Key(0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-end-wall friction (-)"),
+    "restitution": _Key(0.6, Range(0.0, 1.0, hi_closed=True), doc="normal coefficient of restitution (-)"),
+    "youngs_modulus": _Key(1.0e6, Range(1.0e3, 1.0e12, hi_closed=True, unit="Pa"), doc="Young's modulus E of particles and walls (Pa)"),
+    "poisson_ratio": _Key(0.3, Range(0.0, 0.5, lo_closed=True), doc="Poisson ratio nu (-)"),
+    "time_step": _Key(None, Range(0.0, 1.0e-2, hi_closed=True, unit="s"), doc="time step (s); default time_step_fraction * Rayleigh time"),
+    "time_step_fraction": _Key(0.15, Range(0.0, 0.5, hi_closed=True), doc="time step as a fraction of the Rayleigh time (-)"),
+    "settle_revolutions": _Key(2.0, Range(0.0, 1000.0, lo_closed=True, hi_closed=True, unit="revolutions"), doc="revolutions run before averaging (filling and spin-up)"),
+    "average_revolutions": _Key(3.0, Range(0.0, 1000.0, hi_closed=True, unit="revolutions"), doc="revolutions over which frames are written"),
+    "frames_per_revolution": _Key(8, Range(1, 10000, lo_closed=True, hi_closed=True), integer=True, doc="output interval: particle frames per revolution in the averaged window"),
+    "dump_subsample": _Key(1, Range(1, 1000, lo_closed=True, hi_closed=True), integer=True, doc="write every k-th particle (by id) to the dump"),
+    "seed": _Key(12345, Range(1, 900_000_000, lo_closed=True, hi_closed=True), integer=True, doc="random seed of the particle insertion"),
+    "ranks": _Key(1, Range(1, 256, lo_closed=True, hi_closed=True), integer=True, doc="MPI ranks (1: LAMMPS library in this process; more: mpirun lmp, domain split along the axis)"),
+    "max_particles": _Key(200_000, Range(1, 10_000_000, lo_closed=True, hi_closed=True), integer=True, doc="refuse a scene that needs more particles than this"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class DemSetup:
+    """Everything a DEM run needs, resolved from a scene (SI units)."""
+
+    radius: float  # m
+    length: float  # m
+    diameter: float  # m
+    density: float  # kg/m^3
+    solids_fraction: float
+    fill: float
+    omega: float  # rad/s, about +z
+    gravity: float  # m/s^2
+    n_particles: int
+    dem: dict[str, Any]  # the [dem] values with defaults filled in (time_step resolved)
+    rayleigh_time: float  # s
+    steps_per_frame: int
+    frames_per_revolution: int
+    settle_frames: int
+    average_frames: int
+    source: str | None = None
+
+    @property
+    def time_step(self) -> float:
+        return self.dem["time_step"]
+
+    @property
+    def period(self) -> float:
+        return 2.0 * math.pi / self.omega
+
+    @property
+    def settle_steps(self) -> int:
+        return self.settle_frames * self.steps_per_frame
+
+    @property
+    def average_steps(self) -> int:
+        return self.average_frames * self.steps_per_frame
+
+    @property
+    def total_steps(self) -> int:
+        return self.settle_steps + self.average_steps
+
+    @property
+    def revolutions(self) -> tuple[float, float]:
+        """(settling, averaged) revolutions actually run."""
+        return self.settle_frames / self.frames_per_revolution, self.average_frames / self.frames_per_revolution
+
+
+def rayleigh_time(diameter: float, density: float, youngs_modulus: float, poisson_ratio: float) -> float:
+    """Rayleigh time t_R = pi r sqrt(rho / G) / (0.1631 nu + 0.8766) (s) of a Hertz sphere, G = E / (2 (1 + nu))."""
+    G = youngs_modulus / (2.0 * (1.0 + poisson_ratio))
+    return math.pi * 0.5 * diameter * math.sqrt(density / G) / (0.1631 * poisson_ratio + 0.8766)
+
+
+def parse_dem_table(table: Mapping | None, where: str = "dem") -> dict[str, Any]:
+    """Validate a ``[dem]`` table; unknown keys get the closest valid name. Returns every key with defaults."""
+    if table is None:
+        table = {}
+    if not isinstance(table, Mapping):
+        raise InputError(f"{where} = {show(table)}: must be a table [dem]")
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in DEM_KEYS:
+            raise InputError(f"{where}.{key}: unknown key{did_you_mean(key, DEM_KEYS)}; valid keys of [dem]: {', '.join(DEM_KEYS)}")
+        spec = DEM_KEYS[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (spec.integer and not isinstance(value, int)):
+            kind = "an integer" if spec.integer else "a number"
+            raise InputError(f"{where}.{key} = {show(value)}: must be {kind} in {spec.range}")
+        if not (math.isfinite(value) and spec.range.contains(value)):
+            raise InputError(f"{where}.{key} = {show(value)}: out of range, valid range is {spec.range}")
+        out[key] = value
+    for key, spec in DEM_KEYS.items():
+        out.setdefault(key, spec.default)
+    return out
+
+
+def dem_setup(scene, where: str = "dem") -> DemSetup:
+    """Resolve a ``jaxdrum.Scene`` (with an optional ``[dem]`` table in ``scene.extra``) into a ``DemSetup``.
+
+    Raises ``InputError`` for a bad ``[dem]`` table, a sweep, or a drum that needs too many particles.
+    """
+    if scene.sweep:
+        raise InputError(f"[sweep]: jaxdrum dem runs one drum; remove the [sweep] table (swept: {', '.join(scene.sweep)})")
+    dem = parse_dem_table(scene.extra.get("dem"), where)
+    v = scene.values
+    inputs = scene.inputs()
+    R, L = v["drum.radius"], v["drum.length"]
+    d, rho, phi = v["material.particle_diameter"], v["material.particle_density"], v["material.solids_fraction"]
+    fill, g = v["operation.fill"], v["environment.gravity"]
+    omega = float(inputs.speed[0])
+    if not (R > 2 * d and L > d):
+        raise InputError(f"drum.radius = {show(R)} m, drum.length = {show(L)} m: the DEM needs R > 2 d and L > d "
+                         f"(material.particle_diameter = {show(d)} m)")
+    n = int(round(fill * math.pi * R**2 * L * phi / (math.pi * d**3 / 6.0)))
+    if n < 10:
+        raise InputError(f"operation.fill = {show(fill)}: gives {n} particles in this drum (R = {show(R)} m, L = {show(L)} m, "
+                         f"d = {show(d)} m); need at least 10")
+    if n > dem["max_particles"]:
+        raise InputError(f"the drum needs {n} particles, more than dem.max_particles = {dem['max_particles']}; "
+                         "use larger particles, a smaller drum or raise dem.max_particles")
+    t_r = rayleigh_time(d, rho, dem["youngs_modulus"], dem["poisson_ratio"])
+    dt0 = dem["time_step"] if dem["time_step"] is not None else dem["time_step_fraction"] * t_r
+    fpr = int(dem["frames_per_revolution"])
+    period = 2.0 * math.pi / omega
+    steps_per_frame = max(1, math.ceil(period / (fpr * dt0)))
+    dem["time_step"] = period / (fpr * steps_per_frame)  # a revolution is fpr frames of whole steps
+    settle_frames = int(round(dem["settle_revolutions"] * fpr))
+    average_frames = max(1, int(round(dem["average_revolutions"] * fpr)))
+    return DemSetup(R, L, d, rho, phi, fill, omega, g, n, dem, t_r, steps_per_frame, fpr, settle_frames,
+                    average_frames, source=scene.source)
+
+
+def _f(x: float) -> str:
+    return repr(float(x))
+
+
+def lammps_input(s: DemSetup, dump: str = DEM_DUMP) -> str:
+    """The LAMMPS input script of a ``DemSetup`` (SI units); it writes ``dump`` (gzip) in the averaged window."""
+    R, L, d, dem = s.radius, s.length, s.diameter, s.dem
+    r = 0.5 * d
+    pad = 0.5 * d
+    contact = f"hertz/material {_f(dem['youngs_modulus'])} {_f(dem['restitution'])} {_f(dem['poisson_ratio'])}"
+    def wall(mu):
+        return f"granular {contact} tangential mindlin NULL 1.0 {_f(mu)} damping coeff_restitution"
+    sub = int(dem["dump_subsample"])
+    group = "all" if sub == 1 else "dumped"
+    settle_r, avg_r = s.revolutions
+    lines = [
+        "# jaxdrum dem: rotating drum (DEM output, not a measurement)",
+        f"# scene: {s.source or '(none)'}",
+        f"# R = {R} m, L = {L} m, d = {d} m, rho_p = {s.density} kg/m^3, fill = {s.fill}, phi = {s.solids_fraction}",
+        f"# omega = {s.omega!r} rad/s ({s.omega / math.sqrt(s.gravity / R):.4g} of critical), counter-clockwise seen from +z: bed rises at x > 0",
+        f"# N = {s.n_particles}, dt = {s.time_step!r} s ({s.time_step / s.rayleigh_time:.4g} Rayleigh times), "
+        f"{s.steps_per_frame} steps per frame, {s.frames_per_revolution} frames per revolution",
+        f"# settle {settle_r:g} revolutions ({s.settle_steps} steps), average {avg_r:g} revolutions ({s.average_steps} steps)",
+        "units si",
+        "atom_style sphere",
+        "atom_modify map array",
+        "boundary f f f",
+        "newton off",
+        "comm_modify vel yes",
+        "processors 1 1 *",
+        f"region box block {_f(-R - pad)} {_f(R + pad)} {_f(-R - pad)} {_f(R + pad)} {_f(-pad)} {_f(L + pad)} units box",
+        "create_box 1 box",
+        f"region inside cylinder z 0.0 0.0 {_f(R - 1.02 * r)} {_f(1.02 * r)} {_f(L - 1.02 * r)} side in units box",
+        f"create_atoms 1 random {s.n_particles} {int(dem['seed'])} inside overlap {_f(1.01 * d)} maxtry 10000 units box",
+        f"set group all diameter {_f(d)} density {_f(s.density)}",
+        "pair_style granular",
+        f"pair_coeff * * {contact} tangential mindlin NULL 1.0 {_f(dem['friction'])} damping coeff_restitution",
+        f"neighbor {_f(0.25 * d)} bin",
+        "neigh_modify delay 0 every 1 check yes",
+        f"variable theta equal {_f(s.omega)}*time",
+        f"region shell cylinder z 0.0 0.0 {_f(R)} 0.0 {_f(L)} side in open 1 open 2 units box rotate v_theta 0 0 0 0 0 1",
+        "region end0 plane 0 0 0 0 0 1 side in units box rotate v_theta 0 0 0 0 0 1",
+        f"region end1 plane 0 0 {_f(L)} 0 0 -1 side in units box rotate v_theta 0 0 0 0 0 1",
+        f"fix wshell all wall/gran/region {wall(dem['wall_friction'])} region shell",
+        f"fix wend0 all wall/gran/region {wall(dem['end_wall_friction'])} region end0",
+        f"fix wend1 all wall/gran/region {wall(dem['end_wall_friction'])} region end1",
+        f"fix grav all gravity {_f(s.gravity)} vector 0 -1 0",
+        "fix integrate all nve/sphere",
+        f"timestep {_f(s.time_step)}",
+        "compute ke all ke",
+        "thermo_style custom step time atoms c_ke",
+        f"thermo {s.steps_per_frame}",
+        "thermo_modify lost error norm no flush yes",
+        f"run {s.settle_steps}",
+    ]
+    if sub > 1:
+        lines.append(f"group dumped id 1:{s.n_particles}:{sub}")
+    lines += [
+        f"dump frames {group} custom {s.steps_per_frame} {dump} id x y z radius",
+        'dump_modify frames sort id format line "%d %.6g %.6g %.6g %.6g"',
+        f"run {s.average_steps}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _progress_bar(setup: DemSetup, enabled: bool | None):
+    from tqdm.auto import tqdm
+
+    total = sum(setup.revolutions)
+    return tqdm(total=round(total, 3), unit="rev", desc="jaxdrum dem", disable=(enabled is False),
+                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]")
+
+
+_THERMO = re.compile(r"^\s*(\d+)\s+[-+0-9.eE]+\s+\d+\s+")
+
+
+def _last_step_in_log(log: Path) -> int | None:
+    try:
+        with open(log, "rb") as fh:
+            fh.seek(0, 2)
+            size = fh.tell()
+            fh.seek(max(0, size - 4096))
+            tail = fh.read().decode("utf-8", "replace").splitlines()
+    except OSError:
+        return None
+    for line in reversed(tail):
+        m = _THERMO.match(line)
+        if m:
+            return int(m.group(1))
+    return None
+
+
+def run_lammps(setup: DemSetup, workdir: Path, progress: bool | None = None) -> dict:
+    """Run ``in.drum`` in ``workdir`` (library in this process for one rank, ``mpirun lmp`` for more),
+    showing a tqdm bar over simulated revolutions. Returns timing and version information."""
+    from ._lammps import load_lammps, mpirun_command
+
+    ranks = int(setup.dem["ranks"])
+    infile, log = workdir / DEM_INPUT, workdir / "log.lammps"
+    state: dict[str, Any] = {}
+    bar = _progress_bar(setup, progress)
+    steps_per_rev = setup.frames_per_revolution * setup.steps_per_frame
+    t0 = time.perf_counter()
+    if ranks == 1:
+        lammps = load_lammps()
+        lmp = lammps.lammps(cmdargs=["-log", str(log), "-screen", "none", "-nocite"])
+        state["version"] = lmp.version()
+
+        def work():
+            try:
+                import os
+
+                cwd = os.getcwd()
+                os.chdir(workdir)  # dump path relative to the run directory
+                try:
+                    lmp.file(str(infile))
+                finally:
+                    os.chdir(cwd)
+            except Exception as err:  # noqa: BLE001 (reported in the main thread)
+                state["error"] = err
+
+        thread = threading.Thread(target=work, daemon=True)
+        thread.start()
+        while thread.is_alive():
+            thread.join(0.5)
+            step = lmp.extract_global("ntimestep") or 0
+            bar.n = round(min(step / steps_per_rev, bar.total), 3)
+            bar.refresh()
+        state["atoms"] = lmp.get_natoms()
+        lmp.close()
+    else:
+        cmd, env = mpirun_command(ranks)
+        proc = subprocess.Popen(cmd + ["-in", DEM_INPUT, "-log", "log.lammps", "-screen", "none", "-nocite"],
+                                cwd=workdir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        while proc.poll() is None:
+            time.sleep(0.5)
+            step = _last_step_in_log(log)
+            if step is not None:
+                bar.n = round(min(step / steps_per_rev, bar.total), 3)
+                bar.refresh()
+        out = proc.stdout.read() if proc.stdout else ""
+        if proc.returncode != 0:
+            state["error"] = RuntimeError(f"mpirun lmp exited with status {proc.returncode}: {out.strip()[-500:]}")
+        m = re.search(r"LAMMPS \((.*?)\)", log.read_text(errors="replace")) if log.exists() else None
+        state["version"] = m.group(1) if m else "unknown"
+        state["atoms"] = setup.n_particles
+    wall = time.perf_counter() - t0
+    bar.n = bar.total
+    bar.close()
+    if "error" in state:
+        msg = str(state["error"]).strip().splitlines()
+        tail = ""
+        if log.exists():
+            errs = [ln for ln in log.read_text(errors="replace").splitlines() if "ERROR" in ln]
+            tail = errs[-1] if errs else ""
+        raise RuntimeError(f"LAMMPS failed: {tail or (msg[-1] if msg else 'unknown error')}")
+    state["wall_time_s"] = wall
+    return state
+
+
+def _lammps_version_text(log: Path) -> str:
+    if log.exists():
+        m = re.search(r"LAMMPS \((.*?)\)", log.read_text(errors="replace"))
+        if m:
+            return m.group(1)
+    return "unknown"
+
+
+def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None) -> dict:
+    """Run the DEM drum of ``scene`` and write ``out_dir`` whole or not at all.
+
+    Writes ``in.drum`` (the LAMMPS input used), ``log.lammps``, ``dump.drum.gz`` (LAMMPS custom dump
+    ``id x y z radius`` of the averaged window, gzip) and ``provenance.json``; then calls
+    ``extract(dump_path, scene, tmpdir)`` (if given) to add the extracted surfaces. Returns the provenance.
+    """
+    from importlib import metadata
+
+    from ._output import atomic_output_dir
+
+    setup = dem_setup(scene)
+    with atomic_output_dir(out_dir) as tmp:
+        (tmp / DEM_INPUT).write_text(lammps_input(setup))
+        state = run_lammps(setup, tmp, progress)
+        if state["atoms"] != setup.n_particles:
+            raise RuntimeError(f"LAMMPS inserted {state['atoms']} of {setup.n_particles} particles")
+        dump = tmp / DEM_DUMP
+        with gzip.open(dump, "rb") as fh:  # LAMMPS writes it through gzip; check it is complete
+            frames = sum(1 for line in fh if line.startswith(b"ITEM: TIMESTEP"))
+        settle_r, avg_r = setup.revolutions
+        psteps = setup.n_particles * setup.total_steps
+        prov = {
+            "label": "DEM output (LAMMPS simulation), not a measurement",
+            "generator": "jaxdrum dem",
+            "scene": setup.source,
+            "lammps_version": _lammps_version_text(tmp / "log.lammps"),
+            "lammps_version_id": state.get("version"),
+            "lammps_package": _pkg_version(metadata, "lammps"),
+            "mpich_package": _pkg_version(metadata, "mpich"),
+            "mpi_ranks": int(setup.dem["ranks"]),
+            "particles": setup.n_particles,
+            "dumped_particles_per_frame": len(range(0, setup.n_particles, int(setup.dem["dump_subsample"]))),
+            "frames": frames,
+            "time_step_s": setup.time_step,
+            "rayleigh_time_s": setup.rayleigh_time,
+            "steps": setup.total_steps,
+            "steps_per_frame": setup.steps_per_frame,
+            "revolutions": {"settle": settle_r, "average": avg_r, "total": settle_r + avg_r},
+            "wall_time_s": state["wall_time_s"],
+            "particle_steps_per_s": psteps / state["wall_time_s"],
+            "drum": {"radius_m": setup.radius, "length_m": setup.length},
+            "particles_spec": {"diameter_m": setup.diameter, "density_kg_m3": setup.density,
+                               "solids_fraction_for_count": setup.solids_fraction},
+            "operation": {"fill_target": setup.fill, "omega_rad_s": setup.omega,
+                          "critical_speed_fraction": setup.omega / math.sqrt(setup.gravity / setup.radius),
+                          "rotation": "counter-clockwise seen from +z (omega along +z): bed rises on the x > 0 side"},
+            "dem": {k: v for k, v in setup.dem.items()},
+            "coordinates": "axis = z from end wall z = 0 to z = L, axis at x = y = 0, gravity along -y, metres",
+            "dump": {"file": DEM_DUMP, "format": "LAMMPS custom dump: id x y z radius (gzip)"},
+        }
+        if extract is not None:
+            prov["extraction"] = extract(dump, scene, tmp)
+        with open(tmp / "provenance.json", "w") as fh:
+            json.dump(prov, fh, indent=2)
+    return prov
+
+
+def _pkg_version(metadata, name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None

@@ -1,0 +1,46 @@
+"""``jaxdrum dem SCENE.toml --out DIR``: run the DEM drum of a scene on LAMMPS (``jaxdrum._dem``)."""
+
+from __future__ import annotations
+
+import sys
+
+
+def _cmd_dem(args) -> int:
+    from ._dem import dem_setup, run_dem
+    from ._scene import load_scene
+
+    scene = load_scene(args.scene)  # validates the scene tables; [dem] is validated next
+    try:
+        setup = dem_setup(scene)
+    except Exception as err:
+        from ._errors import InputError
+
+        if isinstance(err, InputError):
+            raise InputError(f"{args.scene}: {err}") from None
+        raise
+    try:
+        from ._lammps import load_lammps
+
+        load_lammps()
+    except ImportError as err:
+        print(f"jaxdrum dem: error: {err}", file=sys.stderr)
+        return 3
+    settle, avg = setup.revolutions
+    if not args.quiet:
+        print(f"jaxdrum dem: {args.scene}: {setup.n_particles} particles, dt = {setup.time_step:.4g} s "
+              f"({setup.time_step / setup.rayleigh_time:.3g} Rayleigh times), {setup.total_steps} steps "
+              f"({settle:g} + {avg:g} revolutions at {setup.omega:.4g} rad/s), {setup.dem['ranks']} MPI rank(s)")
+    prov = run_dem(scene, args.out, progress=None if not args.quiet else False)
+    if not args.quiet:
+        print(f"{prov['particle_steps_per_s']:.4g} particle-steps per second "
+              f"({prov['wall_time_s']:.1f} s wall, LAMMPS {prov['lammps_version']}); wrote {args.out}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jaxdrum dem`` to the jaxdrum command line."""
+    p = subparsers.add_parser("dem", help="run a DEM drum of the scene on LAMMPS ([dem] table; needs the [dem] extra)")
+    p.add_argument("scene", help="scene TOML file ([drum], [material], [operation] and an optional [dem] table)")
+    p.add_argument("--out", default="jaxdrum-dem", help="output directory (default: ./jaxdrum-dem)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    p.set_defaults(func=_cmd_dem)
