@@ -323,12 +323,17 @@ def run_lammps(setup: DemSetup, workdir: Path, progress: bool | None = None) -> 
         cmd, env = mpirun_command(ranks)
         proc = subprocess.Popen(cmd + ["-in", DEM_INPUT, "-log", "log.lammps", "-screen", "none", "-nocite"],
                                 cwd=workdir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        while proc.poll() is None:
-            time.sleep(0.5)
-            step = _last_step_in_log(log)
-            if step is not None:
-                bar.n = round(min(step / steps_per_rev, bar.total), 3)
-                bar.refresh()
+        try:
+            while proc.poll() is None:
+                time.sleep(0.5)
+                step = _last_step_in_log(log)
+                if step is not None:
+                    bar.n = round(min(step / steps_per_rev, bar.total), 3)
+                    bar.refresh()
+        finally:
+            if proc.poll() is None:  # interrupted: stop the MPI job before the directory is removed
+                proc.terminate()
+                proc.wait()
         out = proc.stdout.read() if proc.stdout else ""
         if proc.returncode != 0:
             state["error"] = RuntimeError(f"mpirun lmp exited with status {proc.returncode}: {out.strip()[-500:]}")

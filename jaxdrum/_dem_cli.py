@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 
 
@@ -30,6 +31,10 @@ def _cmd_dem(args) -> int:
         print(f"jaxdrum dem: {args.scene}: {setup.n_particles} particles, dt = {setup.time_step:.4g} s "
               f"({setup.time_step / setup.rayleigh_time:.3g} Rayleigh times), {setup.total_steps} steps "
               f"({settle:g} + {avg:g} revolutions at {setup.omega:.4g} rad/s), {setup.dem['ranks']} MPI rank(s)")
+    def _terminate(signum, frame):  # SIGTERM like Ctrl-C: the output directory is removed, nothing written
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _terminate)
     prov = run_dem(scene, args.out, progress=None if not args.quiet else False)
     if not args.quiet:
         print(f"{prov['particle_steps_per_s']:.4g} particle-steps per second "

@@ -1,0 +1,184 @@
+"""`jaxdrum dem`: the [dem] table, the LAMMPS input writer, and a short LAMMPS drum run.
+
+The cheap tests need no LAMMPS; the run test (a few hundred particles, seconds to a minute) is
+skipped, with the reason, only where the `lammps` package of the [dem] extra cannot be loaded.
+"""
+
+import gzip
+import json
+import math
+
+import numpy as np
+import pytest
+
+from jaxdrum import load_scene, parse_scene
+from jaxdrum._dem import DEM_KEYS, dem_setup, lammps_input, parse_dem_table, rayleigh_time
+from jaxdrum.cli import main
+
+SMALL = """
+[drum]
+radius = 0.025
+length = 0.015
+[material]
+particle_diameter = 0.003
+particle_density = 2500.0
+solids_fraction = 0.6
+[operation]
+fill = 0.35
+critical_speed_fraction = 0.5
+[dem]
+youngs_modulus = 5.0e5
+wall_friction = 0.6
+end_wall_friction = 0.3
+settle_revolutions = 1.0
+average_revolutions = 1.5
+frames_per_revolution = 8
+"""
+
+
+def _scene(tmp_path, text=SMALL, name="small.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# ------------------------------------------------------------------ validation (no LAMMPS)
+@pytest.mark.parametrize("line, words", [
+    ("frictoin = 0.3", ["dem.frictoin", "unknown key", "did you mean 'friction'"]),
+    ("restitution = 1.5", ["dem.restitution = 1.5", "(0, 1]"]),
+    ("youngs_modulus = -1.0", ["dem.youngs_modulus", "Pa"]),
+    ("frames_per_revolution = 2.5", ["dem.frames_per_revolution = 2.5", "integer"]),
+    ('seed = "x"', ["dem.seed", "integer"]),
+    ("poisson_ratio = 0.5", ["dem.poisson_ratio = 0.5", "[0, 0.5)"]),
+])
+def test_bad_dem_key_one_line_exit_2_nothing_written(tmp_path, capsys, line, words):
+    key = line.split("=")[0].strip()
+    text = "\n".join(ln for ln in SMALL.splitlines() if ln.split("=")[0].strip() != key)
+    path = _scene(tmp_path, text.replace("[dem]\n", f"[dem]\n{line}\n"))
+    out = tmp_path / "out"
+    assert main(["dem", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err
+    for w in words:
+        assert w in err, (w, err)
+    assert not out.exists() and [p.name for p in tmp_path.iterdir()] == [path.name]
+
+
+def test_sweep_refused(tmp_path, capsys):
+    path = _scene(tmp_path, SMALL + '\n[sweep]\n"operation.fill" = [0.3, 0.4]\n')
+    assert main(["dem", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "[sweep]" in capsys.readouterr().err
+
+
+def test_run_accepts_dem_table(tmp_path):
+    """`jaxdrum run` reads the same file: the [dem] table is not an unknown table (kept raw)."""
+    scene = load_scene(_scene(tmp_path))
+    assert scene.extra["dem"]["youngs_modulus"] == 5.0e5
+    with pytest.raises(Exception, match="unknown table"):
+        parse_scene({"dme": {}})
+
+
+def test_defaults_and_ranges_consistent():
+    table = parse_dem_table({})
+    for key, spec in DEM_KEYS.items():
+        if spec.default is not None:
+            assert spec.range.contains(spec.default), key
+        assert table[key] == spec.default
+
+
+def test_rayleigh_time_hand_value():
+    # E = 1e7 Pa, nu = 0.25: G = 4e6 Pa; r = 1 mm, rho = 2500: pi * 1e-3 * 0.025 / (0.1631*0.25 + 0.8766)
+    expected = math.pi * 1e-3 * math.sqrt(2500 / 4e6) / (0.040775 + 0.8766)
+    assert rayleigh_time(2e-3, 2500.0, 1e7, 0.25) == pytest.approx(expected, rel=1e-14)
+
+
+def test_setup_counts_and_whole_revolutions(tmp_path):
+    s = dem_setup(load_scene(_scene(tmp_path)))
+    # N = fill * pi R^2 L * phi / (pi d^3 / 6)
+    n = 0.35 * math.pi * 0.025**2 * 0.015 * 0.6 / (math.pi * 0.003**3 / 6)
+    assert s.n_particles == round(n)
+    omega = 0.5 * math.sqrt(9.81 / 0.025)
+    assert s.omega == pytest.approx(omega, rel=1e-12)
+    # a revolution is a whole number of frames of whole steps, at or below the requested step
+    assert s.frames_per_revolution * s.steps_per_frame * s.time_step == pytest.approx(2 * math.pi / omega, rel=1e-12)
+    t_r = rayleigh_time(0.003, 2500.0, 5e5, 0.3)
+    assert 0.15 * t_r / (1 + 1 / s.steps_per_frame) < s.time_step <= 0.15 * t_r
+    assert s.settle_steps == 8 * s.steps_per_frame and s.average_steps == 12 * s.steps_per_frame
+
+
+def test_input_script_walls_rotation_and_friction(tmp_path):
+    s = dem_setup(load_scene(_scene(tmp_path)))
+    text = lammps_input(s)
+    lines = text.splitlines()
+    wall = {ln.split()[1]: ln for ln in lines if ln.startswith("fix w")}
+    assert set(wall) == {"wshell", "wend0", "wend1"}
+    assert "mindlin NULL 1.0 0.6 " in wall["wshell"] and "region shell" in wall["wshell"]
+    assert all("mindlin NULL 1.0 0.3 " in wall[k] for k in ("wend0", "wend1"))
+    assert any(ln.startswith("pair_coeff * * hertz/material 500000.0 0.6 0.3 tangential mindlin NULL 1.0 0.4 ") for ln in lines)
+    # all walls turn together about +z at omega (counter-clockwise from +z: the bed rises at x > 0)
+    assert f"variable theta equal {s.omega!r}*time" in lines
+    assert sum(ln.endswith("rotate v_theta 0 0 0 0 0 1") for ln in lines if ln.startswith("region")) == 3
+    assert "gravity 9.81 vector 0 -1 0" in text
+    assert f"run {s.settle_steps}" in lines and f"run {s.average_steps}" in lines
+    assert "custom" in text and "id x y z radius" in text
+
+
+# ------------------------------------------------------------------ a short LAMMPS run
+def _lammps_or_skip():
+    from jaxdrum._lammps import lammps_available
+
+    ok, why = lammps_available()
+    if not ok:
+        pytest.skip(f"the lammps package of the [dem] extra is not importable ({why}); pip install -e \".[dem]\"")
+
+
+def _frames(path):
+    frames = []
+    with gzip.open(path, "rt") as fh:
+        lines = fh.read().splitlines()
+    i = 0
+    while i < len(lines):
+        assert lines[i] == "ITEM: TIMESTEP"
+        n = int(lines[i + 3])
+        assert lines[i + 8] == "ITEM: ATOMS id x y z radius"
+        frames.append(np.array([[float(v) for v in ln.split()] for ln in lines[i + 9:i + 9 + n]]))
+        i += 9 + n
+    return frames
+
+
+@pytest.fixture(scope="module")
+def dem_out(tmp_path_factory):
+    _lammps_or_skip()
+    d = tmp_path_factory.mktemp("dem")
+    path = _scene(d)
+    out = d / "out"
+    assert main(["dem", str(path), "--out", str(out), "-q"]) == 0
+    return path, out
+
+
+def test_dem_run_outputs(dem_out):
+    path, out = dem_out
+    setup = dem_setup(load_scene(path))
+    prov = json.loads((out / "provenance.json").read_text())
+    assert "not a measurement" in prov["label"]
+    assert prov["particles"] == setup.n_particles
+    assert prov["lammps_version"].startswith("22 Jul 2025")
+    assert prov["steps"] == setup.total_steps and prov["time_step_s"] == setup.time_step
+    assert prov["particle_steps_per_s"] == pytest.approx(setup.n_particles * setup.total_steps / prov["wall_time_s"])
+    assert (out / "in.drum").read_text() == lammps_input(setup)
+    frames = _frames(out / "dump.drum.gz")
+    assert len(frames) == setup.average_frames + 1 == prov["frames"]  # the window's first step and each frame after
+    R, L, d = setup.radius, setup.length, setup.diameter
+    for f in frames:
+        assert f.shape == (setup.n_particles, 5)
+        assert np.array_equal(f[:, 0], np.arange(1, setup.n_particles + 1))
+        r = np.hypot(f[:, 1], f[:, 2])
+        # every sphere inside the drum, up to a small Hertz overlap (5 % of d)
+        assert r.max() <= R - 0.45 * d and f[:, 3].min() >= 0.45 * d and f[:, 3].max() <= L - 0.45 * d
+        assert np.allclose(f[:, 4], d / 2)
+    # counter-clockwise seen from +z carries the bed up on the x > 0 side: the bed's centre of mass
+    # lies right of the axis and its top surface is higher on the right (the jaxdrum convention)
+    xyz = np.concatenate(frames)[:, 1:3]
+    assert xyz[:, 0].mean() > 0.1 * R
+    top = [xyz[(xyz[:, 0] > lo) & (xyz[:, 0] < lo + 3 * d), 1].max() for lo in (-0.6 * R, 0.3 * R)]
+    assert top[1] > top[0] + 2 * d
