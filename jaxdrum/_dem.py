@@ -367,7 +367,9 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None) -> di
 
     Writes ``in.drum`` (the LAMMPS input used), ``log.lammps``, ``dump.drum.gz`` (LAMMPS custom dump
     ``id x y z radius`` of the averaged window, gzip) and ``provenance.json``; then calls
-    ``extract(dump_path, scene, tmpdir)`` (if given) to add the extracted surfaces. Returns the provenance.
+    ``extract(dump_path, scene, tmpdir)`` (if given, e.g. ``extract_surfaces``) to add the extracted
+    surfaces; an ``InputError`` there is recorded in provenance.json ("extraction": {"error": ...})
+    and the DEM output is still written. Returns the provenance.
     """
     from importlib import metadata
 
@@ -413,11 +415,31 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None) -> di
             "coordinates": "axis = z from end wall z = 0 to z = L, axis at x = y = 0, gravity along -y, metres",
             "dump": {"file": DEM_DUMP, "format": "LAMMPS custom dump: id x y z radius (gzip)"},
         }
-        if extract is not None:
-            prov["extraction"] = extract(dump, scene, tmp)
+        if extract is not None:  # a failed extraction leaves the DEM output whole and says why
+            try:
+                prov["extraction"] = extract(dump, scene, tmp)
+            except InputError as err:
+                prov["extraction"] = {"error": str(err)}
         with open(tmp / "provenance.json", "w") as fh:
             json.dump(prov, fh, indent=2)
     return prov
+
+
+DEM_ORIGIN = "DEM output (LAMMPS simulation), not a measurement"
+
+
+def extract_surfaces(dump: Path, scene, directory: Path, figures: bool = True) -> dict:
+    """Extract the free surfaces of a DEM dump with the extraction API (``read_particle_data``,
+    ``extract_free_surface``, ``write_free_surface``) into ``directory``; returns a summary (m, degrees)."""
+    from ._extract import extract_free_surface
+    from ._particles import read_particle_data
+    from ._surface_output import write_free_surface
+
+    data = read_particle_data(dump, kind="lammps")
+    surf = extract_free_surface(data, scene, origin=DEM_ORIGIN)
+    files = write_free_surface(surf, directory, figures=figures)
+    return {"files": sorted(Path(f).name for f in files), "y_mid_m": surf.y_mid, "y_end_m": surf.y_end,
+            "repose_angle_deg": surf.repose_angle, "fill": surf.fill, "n_frames": surf.n_frames}
 
 
 def _pkg_version(metadata, name: str) -> str | None:

@@ -182,3 +182,40 @@ def test_dem_run_outputs(dem_out):
     assert xyz[:, 0].mean() > 0.1 * R
     top = [xyz[(xyz[:, 0] > lo) & (xyz[:, 0] < lo + 3 * d), 1].max() for lo in (-0.6 * R, 0.3 * R)]
     assert top[1] > top[0] + 2 * d
+
+
+def test_dem_extracts_surfaces_then_surface_and_fit_chain(dem_out, tmp_path):
+    """The whole chain on the DEM output: jaxdrum dem wrote the extracted surfaces itself;
+    jaxdrum surface on its dump gives the same surface; jaxdrum fit reads its axial profile as it is."""
+    path, out = dem_out
+    prov = json.loads((out / "provenance.json").read_text())
+    assert "error" not in prov["extraction"], prov["extraction"]
+    for name in ("azimuthal_profile.csv", "axial_profile.csv", "surface.json"):
+        assert (out / name).exists()
+        assert "DEM output" in (out / name).read_text()
+    surf_dir = tmp_path / "surface"
+    assert main(["surface", str(out / "dump.drum.gz"), "--drum", str(path), "--out", str(surf_dir), "-q", "--no-figures",
+                 "--origin", "DEM output (LAMMPS simulation), not a measurement"]) == 0
+    a, b = (json.loads((d / "surface.json").read_text()) for d in (out, surf_dir))
+    assert a["inflection"] == b["inflection"] and a["fill"] == b["fill"]
+    # the measured fill of the DEM bed is near the scene's (the count used phi = 0.6)
+    assert abs(prov["extraction"]["fill"] - 0.35) < 0.1
+    # a DEM bed at half critical speed: a dynamic angle of repose between 15 and 60 degrees
+    assert 15.0 < prov["extraction"]["repose_angle_deg"] < 60.0
+    calib = tmp_path / "calib.toml"
+    calib.write_text(path.read_text() + f"""
+[fit]
+parameters = ["granular_viscosity"]
+
+[[experiment]]
+name = "dem"
+critical_speed_fraction = 0.5
+profile = "{out / 'axial_profile.csv'}"
+""")
+    fit_dir = tmp_path / "fit"
+    assert main(["fit", str(calib), "--out", str(fit_dir), "-q", "--no-figures"]) == 0
+    fit = json.loads((fit_dir / "fit.json").read_text())
+    rows = [ln for ln in (out / "axial_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")][1:]
+    (exp,) = fit["experiments"]
+    assert exp["n_points"] == len(rows) >= 2  # the profile was read as the extraction wrote it
+    assert fit["parameters"]["granular_viscosity"]["value"] > 0  # the fitted value is judged in the dataset notebook
