@@ -1,16 +1,19 @@
 """Regenerate the DEM dataset (DEM output from LAMMPS, not measurements).
 
-Runs ``jaxdrum dem CASE.toml --out CASE/`` for each committed scene in this folder (all of them, or
-the names given), one after another; each case writes in.drum, log.lammps, provenance.json and
-dump.drum.gz (and the extracted surfaces where the extraction is installed). Needs the [dem]
-extra: ``pip install -e ".[dem]"``.
+Runs ``jaxdrum dem CASE.toml --out CASE`` (in this folder) for each committed scene here (all of
+them, or the names given), one after another; each case writes in.drum (the LAMMPS input used),
+log.lammps, provenance.json, dump.drum.gz (the averaged window's frames) and the surfaces extracted
+from it (azimuthal_profile.csv, axial_profile.csv, surface.json, figures). Needs the [dem] extra:
+``pip install -e ".[dem]"``.
 
-    python fitting/data/dem/make_dem.py                 # every case (about an hour on 2 busy cores)
-    python fitting/data/dem/make_dem.py fill35_crit60   # one case
+    python fitting/data/dem/make_dem.py                  # every case (about an hour on 2 busy cores)
+    python fitting/data/dem/make_dem.py fill35_crit60    # one case
+    python fitting/data/dem/make_dem.py --surfaces       # only re-extract the surfaces from the dumps
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -18,15 +21,35 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def main(names: list[str]) -> int:
+def surfaces(name: str) -> None:
+    """Extract the surfaces of an existing case (as ``jaxdrum dem`` does) and note them in provenance.json."""
+    from jaxdrum import load_scene
+    from jaxdrum._dem import extract_surfaces
+
+    case = HERE / name
+    prov_path = case / "provenance.json"
+    prov = json.loads(prov_path.read_text())
+    prov["scene"] = f"{name}.toml"
+    prov["extraction"] = extract_surfaces(case / "dump.drum.gz", load_scene(HERE / f"{name}.toml"), case)
+    prov_path.write_text(json.dumps(prov, indent=2))
+    ex = prov["extraction"]
+    print(f"make_dem: {name}: y_mid = {ex['y_mid_m']:.5f} m, y_end = {ex['y_end_m']:.5f} m, "
+          f"angle = {ex['repose_angle_deg']:.2f} deg, fill = {ex['fill']:.4f}", flush=True)
+
+
+def main(args: list[str]) -> int:
+    only_surfaces = "--surfaces" in args
+    names = [a for a in args if a != "--surfaces"]
     cases = names or sorted(p.stem for p in HERE.glob("*.toml"))
     for name in cases:
-        scene = HERE / f"{name}.toml"
-        if not scene.exists():
-            print(f"make_dem: no scene {scene}", file=sys.stderr)
+        if not (HERE / f"{name}.toml").exists():
+            print(f"make_dem: no scene {HERE / name}.toml", file=sys.stderr)
             return 2
+        if only_surfaces:
+            surfaces(name)
+            continue
         print(f"make_dem: {name}", flush=True)
-        rc = subprocess.call([sys.executable, "-m", "jaxdrum.cli", "dem", str(scene), "--out", str(HERE / name)])
+        rc = subprocess.call([sys.executable, "-m", "jaxdrum.cli", "dem", f"{name}.toml", "--out", name], cwd=HERE)
         if rc != 0:
             print(f"make_dem: {name} failed (exit status {rc})", file=sys.stderr)
             return rc
