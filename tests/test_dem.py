@@ -219,3 +219,15 @@ profile = "{out / 'axial_profile.csv'}"
     (exp,) = fit["experiments"]
     assert exp["n_points"] == len(rows) >= 2  # the profile was read as the extraction wrote it
     assert fit["parameters"]["granular_viscosity"]["value"] > 0  # the fitted value is judged in the dataset notebook
+
+
+def test_mpirun_child_finds_the_wheel_mpi_library():
+    """For ranks > 1 the `lmp` child gets the mpich wheel's library folder on its LD_LIBRARY_PATH."""
+    from jaxdrum._lammps import mpi_library_dir, mpirun_command
+
+    d = mpi_library_dir()
+    if d is None:
+        pytest.skip("the mpich wheel of the [dem] extra is not installed")
+    cmd, env = mpirun_command(2)
+    assert cmd[1:3] == ["-np", "2"] and cmd[0].endswith("mpirun") and cmd[3].endswith("lmp")
+    assert (d / "libmpi.so.12").exists() and str(d) in env["LD_LIBRARY_PATH"].split(":")
