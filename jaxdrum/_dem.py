@@ -287,6 +287,7 @@ def run_lammps(setup: DemSetup, workdir: Path, progress: bool | None = None) -> 
     from ._lammps import load_lammps, mpirun_command
 
     ranks = int(setup.dem["ranks"])
+    workdir = Path(workdir).resolve()  # the library run changes into it; keep every path absolute
     infile, log = workdir / DEM_INPUT, workdir / "log.lammps"
     state: dict[str, Any] = {}
     bar = _progress_bar(setup, progress)
