@@ -156,6 +156,9 @@ def read_lammps_dump(path: str | os.PathLike, text: str | None = None) -> Partic
     p = Path(path)
     text = _read_text(p) if text is None else text
     lines = text.split("\n")
+    if "ITEM: UNITS" in text or "ITEM: TIME\n" in text:  # dump_modify units/time yes: one value each, dropped
+        drop = {j for i, ln in enumerate(lines) if ln.strip() in ("ITEM: UNITS", "ITEM: TIME") for j in (i, i + 1)}
+        lines = [ln for i, ln in enumerate(lines) if i not in drop]
     starts = [i for i, ln in enumerate(lines) if ln.startswith("ITEM: TIMESTEP")]
     if not starts:
         what = "empty file" if not text.strip() else "no 'ITEM: TIMESTEP' line"
@@ -275,7 +278,7 @@ def read_tracer(path: str | os.PathLike, text: str | None = None, n_blocks: int 
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0)) + 1
-        raise InputError(f"{p}: line {rows[k] + 1}: t = {t[k]!r} s does not increase (previous {t[k - 1]!r} s); a trajectory must be in time order")
+        raise InputError(f"{p}: line {rows[k] + 1}: t = {float(t[k])!r} s does not increase (previous {float(t[k - 1])!r} s); a trajectory must be in time order")
     w = np.empty(n)
     w[1:-1] = 0.5 * (t[2:] - t[:-2])
     w[0], w[-1] = 0.5 * dt[0], 0.5 * dt[-1]
