@@ -160,8 +160,8 @@ for name in CASES:
     R, L = float(x.radius), float(x.length)
     v_model = float(jaxdrum.V_disp(f.y_mid[0], f.y_end[0], R, L))
     a_model = (f.y_end[0] - f.y_mid[0]) / float(jaxdrum.azimuthal_area(R, L))
-    prof = np.loadtxt(DEM / name / "axial_profile.csv", delimiter=",", comments="#", skiprows=0, dtype=str)
-    z, y, sig = (np.array(prof[1:, i], float) for i in range(3))
+    prof = fitting.read_profile(DEM / name / "axial_profile.csv")
+    z, y, sig = prof.z, prof.y, prof.sigma
     w = 1 / sig**2
     A = np.stack([np.ones_like(z), (z - L / 2) ** 2], axis=1)
     cov = np.linalg.inv(A.T @ (A * w[:, None]))
@@ -169,9 +169,10 @@ for name in CASES:
     sa = math.sqrt(cov[1, 1])
     print(f"{name:15s} {v_model * 1e3:19.3f} {a_z * (L / 2) ** 2 * 1e3:11.3f} +- {sa * (L / 2) ** 2 * 1e3:<7.3f} "
           f"{a_model:21.3f} {a_z:13.2f} +- {sa:<8.2f}")"""),
-    md("""## 3. What the DEM says, plainly
+    md("""## 3. Where the model fails
 
-Read from the numbers above (all DEM output of one short drum, L = 6.7 d):"""),
+The residuals split into thirds of the profile (toe, middle, shoulder): a model that describes the
+surface leaves residuals of zero mean in each third, within about 2 sigma at 95 % of the points."""),
     code("""for name in CASES:
     f = fits[name]
     r = f.azimuthal_residuals[0]
@@ -182,6 +183,37 @@ Read from the numbers above (all DEM output of one short drum, L = 6.7 d):"""),
     print(f"{name:15s} mean residual toe / middle / shoulder third: "
           + " / ".join(f"{np.mean(p) / d:+.3f} d" for p in parts)
           + f";  |residual| > 2 sigma at {int(np.sum(np.abs(r) > 2 * e.azimuthal.sigma))} of {n} points")"""),
+    md("""## What the DEM says, plainly
+
+All of this is DEM output of one short drum (L = 6.7 d, R = 20 d), soft particles, a few
+revolutions averaged: a test of the model against a granular flow, not against a real mill.
+
+* **At 10 % of critical the model describes the cross-section**: residuals of about a fifth of a
+  particle diameter with no pattern along the profile, chi^2 / dof near 2 (the per-frame sigma
+  understates the scatter somewhat), and a friction mu below the tangent of the DEM's dynamic
+  angle (the model's S-shape makes the middle of the surface steeper than mu). eta and mu are strongly correlated from one profile, as for the synthetic data.
+* **At 30 % and 60 % the model fails.** The DEM surface is steeper and more strongly S-shaped than
+  any Zik surface with mu > 0: the fit runs mu to its bound 0 (the friction is then "not
+  identifiable", because the loss no longer depends on it there), the residuals show the same
+  pattern at both speeds (the model lies below the DEM surface at the toe and shoulder and above it
+  in the middle), and chi^2 / dof is 30 to 200. The Gauss-Newton standard errors of these fits are
+  not meaningful. Likely causes, not separated by these data: the end walls of so short a drum
+  hold the bed steeper (in a long drum they act only near the ends), and Zik's constant flowing
+  layer (h0 = 1.3 d, theta0 = 40 deg in Eq. [4]) does not match a DEM layer that thickens with speed.
+* **One eta does not serve every speed.** Lambda * omega, which Eq. [4] holds constant, differs
+  between speeds; the single-speed etas differ by many standard errors, and the joint fit over the
+  three speeds is much worse than the separate fits (its chi^2 increase above).
+* **Axial profile: not testable with this drum.** Eq. [2] predicts V_disp of about half a
+  millimetre from the fitted cross-sections; the DEM's three axial slabs give V_disp with a
+  standard error of 1 to 2 mm, consistent with it and with zero. A longer drum (more slabs, more
+  particles: a DEM run of hours on 2 cores) is what this comparison needs.
+* **fill 0.20 at 30 %**: see the residuals and warnings of its fit above; at this fill the rough
+  shell carries a sparse layer of grains above the bed, which the extraction must not take for the
+  shoulder.
+
+The negative result at 30-60 % is the finding: on this DEM drum, Zik's flux law with a constant
+layer depth does not reproduce the cross-section at cascading speeds, and eta fitted at one speed
+should not be carried to another."""),
 ]
 
 nb = nbf.v4.new_notebook()
