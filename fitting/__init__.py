@@ -1,5 +1,5 @@
 """fitting: calibration of jaxdrum's hard-to-measure parameters (granular viscosity eta, friction
-mu, hence Lambda) against measured axial surface profiles.
+mu, hence Lambda) against measured axial surface profiles and cross-sections (azimuthal profiles).
 
 A calibration file is a jaxdrum scene with a ``[fit]`` table naming the fitted inputs and one
 ``[[experiment]]`` table per measured profile (a CSV of z, y and optionally sigma, in metres).
@@ -25,7 +25,9 @@ _EXPORTS = {
     "write_fit": "_output",
     "FITTABLE": "_params",
     "Profile": "_profile", "ProfileError": "_profile", "check_profile": "_profile", "read_profile": "_profile",
+    "AzimuthalProfile": "_profile", "check_azimuthal_profile": "_profile", "read_azimuthal_profile": "_profile",
     "model_heights": "_synthetic", "predict": "_synthetic", "synthetic_heights": "_synthetic",
+    "model_cross_sections": "_synthetic", "sample_cross_section": "_synthetic",
     "PAPER_TABLE1": "_target", "TargetResult": "_target", "paper_target_eta": "_target",
 }
 

@@ -13,14 +13,16 @@ max_iterations = 100          # optional: L-BFGS iterations before the Levenberg
 [[experiment]]
 critical_speed_fraction = 0.3 # any scene input key (flat) except the fitted ones
 fill = 0.4
-profile = "exp1.csv"          # relative to this file
+profile = "exp1.csv"          # axial profile z, y[, sigma] (m), relative to this file
+azimuthal_profile = "xs1.csv" # and/or a cross-section x, y[, sigma] (m, origin on the axis)
 name = "slow"                 # optional label (default: the CSV file's stem)
 ```
 
 Everything outside ``[fit]`` and ``[[experiment]]`` is the base scene shared by all experiments;
 each experiment overrides the keys it names. The values of the fitted parameters in the base
 scene are the starting guesses; a fitted parameter is shared by every experiment, so no
-experiment may set it. Everything is validated here, before anything is compiled.
+experiment may set it. An experiment gives an axial ``profile``, an ``azimuthal_profile`` (a
+cross-section), or both. Everything is validated here, before anything is compiled.
 """
 
 from __future__ import annotations
@@ -40,12 +42,14 @@ from jaxdrum._scene import INPUT_KEYS, read_toml
 from jaxdrum._validate import SCENE_KEY
 
 from ._params import FITTABLE, canonical_parameter, to_unconstrained
-from ._profile import Profile, ProfileError, check_profile, read_profile
+from ._profile import (
+    AzimuthalProfile, Profile, ProfileError, check_azimuthal_profile, check_profile, read_azimuthal_profile, read_profile,
+)
 
 FIT_KEYS = ("parameters", "max_iterations")
 #: flat experiment key -> scene table
 EXPERIMENT_INPUT_KEYS = {key: table for table, keys in INPUT_KEYS.items() for key in keys}
-EXPERIMENT_KEYS = ("profile", "name") + tuple(EXPERIMENT_INPUT_KEYS)
+EXPERIMENT_KEYS = ("profile", "azimuthal_profile", "name") + tuple(EXPERIMENT_INPUT_KEYS)
 _SPEED_KEYS = ("speed", "critical_speed_fraction")
 
 
@@ -58,13 +62,24 @@ class Experiment:
         inputs: the experiment's inputs (float64 scalars, SI units) at the starting guess.
         critical_speed_fraction: omega / sqrt(g / R) when the experiment gives its speed that way
             (then the speed follows R and g if those are fitted), else None.
-        profile: the measured points.
+        profile: the measured axial profile, or None.
+        azimuthal: the measured cross-section, or None (at least one of the two is given).
     """
 
     name: str
     inputs: Inputs
     critical_speed_fraction: float | None
-    profile: Profile
+    profile: Profile | None
+    azimuthal: AzimuthalProfile | None = None
+
+    @property
+    def profiles(self) -> tuple:
+        """The measured profiles of this experiment (axial first)."""
+        return tuple(p for p in (self.profile, self.azimuthal) if p is not None)
+
+    @property
+    def n_points(self) -> int:
+        return sum(p.n for p in self.profiles)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,15 +105,32 @@ class Calibration:
     @property
     def weighted(self) -> bool:
         """True when the profiles carry a sigma column (then no noise level is estimated)."""
-        return self.experiments[0].profile.sigma is not None
+        return self.experiments[0].profiles[0].sigma is not None
 
     @property
     def n_points(self) -> int:
-        return sum(e.profile.n for e in self.experiments)
+        return sum(e.n_points for e in self.experiments)
+
+    @property
+    def has_axial(self) -> bool:
+        return any(e.profile is not None for e in self.experiments)
+
+    @property
+    def has_azimuthal(self) -> bool:
+        return any(e.azimuthal is not None for e in self.experiments)
 
     def with_profiles(self, ys) -> "Calibration":
-        """The same calibration with new heights y (m) for each experiment's points."""
-        exps = tuple(dataclasses.replace(e, profile=e.profile.with_y(y)) for e, y in zip(self.experiments, ys, strict=True))
+        """The same calibration with new heights y (m) for each experiment's axial points (None
+        for an experiment without an axial profile)."""
+        exps = tuple(e if y is None else dataclasses.replace(e, profile=e.profile.with_y(y))
+                     for e, y in zip(self.experiments, ys, strict=True))
+        return dataclasses.replace(self, experiments=exps)
+
+    def with_azimuthal(self, points) -> "Calibration":
+        """The same calibration with new cross-section points, one (n, 2) array of (x, y) (m) per
+        experiment (None for an experiment without a cross-section)."""
+        exps = tuple(e if xy is None else dataclasses.replace(e, azimuthal=e.azimuthal.with_points(np.asarray(xy)[:, 0], np.asarray(xy)[:, 1]))
+                     for e, xy in zip(self.experiments, points, strict=True))
         return dataclasses.replace(self, experiments=exps)
 
     def with_start(self, **start) -> "Calibration":
@@ -206,12 +238,18 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
                 raise InputError(
                     f"{where}.{key}: {what} is a fitted parameter, shared by all experiments; set its starting guess in the base scene, not per experiment"
                 )
-        if "profile" not in table:
-            raise InputError(f"{where}.profile: missing; give the measured profile CSV, e.g. profile = \"exp{i}.csv\"")
-        prof = table["profile"]
-        if not isinstance(prof, (str, Profile)):
+        if "profile" not in table and "azimuthal_profile" not in table:
+            raise InputError(
+                f"{where}.profile: missing; give the measured axial profile CSV, e.g. profile = \"exp{i}.csv\", "
+                f"and/or a cross-section, azimuthal_profile = \"xs{i}.csv\""
+            )
+        prof = table.get("profile")
+        if prof is not None and not isinstance(prof, (str, Profile)):
             raise InputError(f"{where}.profile = {prof!r}: must be a file name (relative to the calibration file)")
-        name = _experiment_name(i, table, prof)
+        az = table.get("azimuthal_profile")
+        if az is not None and not isinstance(az, (str, AzimuthalProfile)):
+            raise InputError(f"{where}.azimuthal_profile = {az!r}: must be a file name (relative to the calibration file)")
+        name = _experiment_name(i, table, prof if prof is not None else az)
         if name in names:
             raise InputError(f"{where}.name = {name!r}: repeats the name of experiment[{names[name]}]; give each experiment its own name")
         names[name] = i
@@ -228,24 +266,34 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
             raise InputError(f"{where}: {err}") from None
         inputs = _first_case(sc)
         frac = sc.values.get("operation.critical_speed_fraction")
-        if isinstance(prof, str):
-            path = Path(prof) if Path(prof).is_absolute() else Path(base_dir) / prof
-            profile = read_profile(path)
-        else:
-            profile = prof
-        check_profile(profile, float(inputs.radius), float(inputs.length), len(fields))
-        experiments.append(Experiment(name, inputs, None if "speed" in fields or frac is None else float(frac), profile))
-    weighted = [e.profile.sigma is not None for e in experiments]
+        profile = _load(prof, base_dir, read_profile)
+        if profile is not None:
+            check_profile(profile, float(inputs.radius), float(inputs.length), len(fields))
+        azimuthal = _load(az, base_dir, read_azimuthal_profile)
+        if azimuthal is not None:
+            check_azimuthal_profile(azimuthal, float(inputs.radius), len(fields))
+        experiments.append(Experiment(name, inputs, None if "speed" in fields or frac is None else float(frac), profile, azimuthal))
+    weighted = [all(p.sigma is not None for p in e.profiles) for e in experiments]
+    partly = [e.name for e in experiments if len({p.sigma is None for p in e.profiles}) > 1]
+    if partly:
+        raise InputError(f"sigma: given for one profile of {partly[0]} but not for the other; give a sigma column in every profile or in none")
     if any(weighted) and not all(weighted):
         with_s = ", ".join(e.name for e, w in zip(experiments, weighted) if w)
         without = ", ".join(e.name for e, w in zip(experiments, weighted) if not w)
         raise InputError(f"sigma: given for {with_s} but not for {without}; give a sigma column in every profile or in none")
-    n_total = sum(e.profile.n for e in experiments)
+    n_total = sum(e.n_points for e in experiments)
     if not weighted[0] and n_total <= len(fields):
         raise InputError(
             f"{n_total} data points in all: need more than the {len(fields)} fitted parameters to estimate the noise level (or give a sigma column)"
         )
     return Calibration(fields, start, tuple(experiments), scene.settings, max_it, source)
+
+
+def _load(value, base_dir, reader):
+    """A profile given as a file name (relative to base_dir) or in memory; None stays None."""
+    if isinstance(value, str):
+        return reader(Path(value) if Path(value).is_absolute() else Path(base_dir) / value)
+    return value
 
 
 def load_calibration(path: str | os.PathLike) -> Calibration:

@@ -33,7 +33,10 @@ class FitResult:
         uncertainty: covariances and identifiability diagnostics.
         Lambda, Lambda_stderr: (E,) fitted Lambda of each experiment (-).
         y_mid, y_end: (E,) fitted features (m); y_mid_stderr, y_end_stderr: (E,) (m).
-        residuals: per experiment, y_model - y at the measured points (m).
+        residuals: per experiment, y_model - y at the measured axial points (m); None for an
+            experiment without an axial profile.
+        azimuthal_residuals: per experiment, the signed distance of each cross-section point from
+            the fitted surface (m, positive above it, outside the bed); None without a cross-section.
         loss: 0.5 sum r^2 at the end (r = (y_model - y) / sigma with sigma, in m without: then m^2).
         loss_history: loss after each iteration (the first entry is the start).
         converged, message: convergence of the optimiser (and every solve ok).
@@ -67,6 +70,9 @@ class FitResult:
     warnings: list[str]
     elapsed_s: float
     u: np.ndarray
+    azimuthal_residuals: list = dataclasses.field(default_factory=list)
+    inflection_distance: np.ndarray | None = None
+    tier: np.ndarray | None = None
 
     def __getitem__(self, name: str) -> float:
         """Fitted value of a parameter by field name or alias (SI units)."""
@@ -100,19 +106,32 @@ class FitResult:
         exps = []
         for i, e in enumerate(cal.experiments):
             x = self.inputs(i)
-            z = e.profile.z
-            y_c, a_z = (float(v) for v in jaxdrum.fit_chou_lee(z, e.profile.y, float(x.length),
-                                                              None if e.profile.sigma is None else 1.0 / e.profile.sigma**2))
+            diameter = float(x.particle_diameter)
+            rms = {}
+            for kind, res in (("axial", self.residuals[i]), ("azimuthal", self.azimuthal_residuals[i] if self.azimuthal_residuals else None)):
+                if res is not None:
+                    v = float(np.sqrt(np.mean(res**2)))
+                    rms[kind] = {"m": num(v), "particle_diameters": num(v / diameter)}
+            chou = None
+            if e.profile is not None:
+                z = e.profile.z
+                y_c, a_z = (float(v) for v in jaxdrum.fit_chou_lee(z, e.profile.y, float(x.length),
+                                                                  None if e.profile.sigma is None else 1.0 / e.profile.sigma**2))
+                chou = {"y_c": y_c, "alpha_z": a_z}
             exps.append({
-                "name": e.name, "profile": e.profile.source, "n_points": e.profile.n,
+                "name": e.name, "profile": None if e.profile is None else e.profile.source,
+                "n_points": 0 if e.profile is None else e.profile.n,
+                "azimuthal_profile": None if e.azimuthal is None else e.azimuthal.source,
+                "n_azimuthal_points": 0 if e.azimuthal is None else e.azimuthal.n,
                 "speed": float(x.speed), "critical_speed_fraction": e.critical_speed_fraction, "fill": float(x.fill),
                 "radius": float(x.radius), "length": float(x.length),
                 "Lambda": {"value": num(self.Lambda[i]), "stderr": num(self.Lambda_stderr[i])},
                 "y_mid": {"value": num(self.y_mid[i]), "stderr": num(self.y_mid_stderr[i])},
                 "y_end": {"value": num(self.y_end[i]), "stderr": num(self.y_end_stderr[i])},
                 "V_disp": num(jaxdrum.V_disp(self.y_mid[i], self.y_end[i], float(x.radius), float(x.length))),
-                "rms_residual": num(np.sqrt(np.mean(self.residuals[i] ** 2))),
-                "chou_lee_fit_to_data": {"y_c": y_c, "alpha_z": a_z},
+                "rms_residual": None if self.residuals[i] is None else num(np.sqrt(np.mean(self.residuals[i] ** 2))),
+                "rms_residual_by_profile": rms, "particle_diameter": diameter,
+                "chou_lee_fit_to_data": chou,
             })
         return {
             "calibration": cal.source,
@@ -202,15 +221,116 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
                 f"chi^2 = {chi2:.4g} for {unc.dof} degrees of freedom (chi^2 / dof = {chi2 / unc.dof:.3g}): the sigma column "
                 f"{'underestimates' if p_hi < p_lo else 'overestimates'} the scatter about the model, or the model does not fit; standard errors assume the sigmas are right"
             )
-    scale = (np.concatenate([e.profile.sigma for e in cal.experiments]) if cal.weighted else np.ones(cal.n_points))
-    resid_m = r * scale
-    splits = np.cumsum([e.profile.n for e in cal.experiments])[:-1]
+    residuals, az_residuals = _split_residuals(cal, r)
+    bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc)
+    for i in bounded["flat"]:
+        se["Lambda"][i] = np.nan
+    if bounded["warning"]:
+        warnings.append(bounded["warning"])
+        for f in bounded["fields"]:
+            j = fields.index(f)
+            unc.stderr[j] = np.nan
+            unc.identifiable[j] = False
     return FitResult(
         calibration=cal, parameters=fields, value=value, stderr=unc.stderr, start=np.asarray(cal.start, float),
         uncertainty=unc, Lambda=feats[:, _F["Lambda"]], Lambda_stderr=se["Lambda"],
         y_mid=feats[:, _F["y_mid"]], y_mid_stderr=se["y_mid"], y_end=feats[:, _F["y_end"]], y_end_stderr=se["y_end"],
-        residuals=np.split(resid_m, splits), loss=ev.loss, loss_history=res.history, converged=res.converged,
+        residuals=residuals, azimuthal_residuals=az_residuals, inflection_distance=feats[:, _F["inflection_distance"]],
+        tier=feats[:, _F["tier"]].astype(int), loss=ev.loss, loss_history=res.history, converged=res.converged,
         message=res.message, iterations=res.lbfgs_iterations + res.lm_iterations, lbfgs_iterations=res.lbfgs_iterations,
         lm_iterations=res.lm_iterations, evaluations=res.evaluations, warnings=warnings,
         elapsed_s=time.perf_counter() - t0, u=res.u,
     )
+
+
+def _split_residuals(cal: Calibration, r: np.ndarray):
+    """Per-experiment residuals in metres from the masked residual vector r (axial block first,
+    then the cross-sections, each in experiment order): (axial, azimuthal) lists, None where an
+    experiment lacks that profile."""
+    axial, azim = [], []
+    k = 0
+    for kind, out in (("profile", axial), ("azimuthal", azim)):
+        for e in cal.experiments:
+            prof = getattr(e, kind)
+            if prof is None:
+                out.append(None)
+                continue
+            scale = prof.sigma if prof.sigma is not None else 1.0
+            out.append(np.asarray(r[k : k + prof.n]) * scale)
+            k += prof.n
+    return axial, azim
+
+
+#: Factor by which Lambda is raised to test the flat (straight-chord) limit.
+FLAT_FACTOR = 1e3
+#: Delta chi^2 of a two-sided 95 % interval of one parameter.
+DCHI2 = 3.841
+
+
+def _lambda_field(fields) -> str | None:
+    """The fitted parameter that Lambda ~ 1 / (eta omega) of every experiment scales with."""
+    for f in ("granular_viscosity", "speed"):
+        if f in fields:
+            return f
+    return None
+
+
+def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc) -> dict:
+    """Is Lambda only bounded (from below) by these data?
+
+    At large Lambda the surface tends to the straight chord at slope mu and the data stop
+    depending on Lambda: a fit can then report a finite Lambda with an error bar that means
+    nothing. The test: raise Lambda of every experiment by ``FLAT_FACTOR`` (through eta, or omega
+    when eta is not fitted; the other parameters at their fitted values) and compare the loss:
+    if 2 Delta loss / s^2 < ``DCHI2`` (95 %), the data are consistent with the flat limit. Then
+    the lower bound on Lambda (upper bound on eta) is located on the same line towards small
+    Lambda, along the linearised profile direction (the other parameters following their
+    Gauss-Newton conditional optimum), where 2 Delta loss / s^2 reaches DCHI2.
+
+    Returns a dict: ``flat`` (indices of the experiments concerned: all, since the parameter is
+    shared, when the test fires; else empty), ``fields`` (the parameters whose error bars are
+    then withdrawn), ``warning`` (a sentence or None), ``lower_factor`` (the bound as a factor on
+    the fitted Lambda, or None).
+    """
+    out = {"flat": [], "fields": [], "warning": None, "lower_factor": None}
+    f = _lambda_field(cal.parameters)
+    if f is None or not np.isfinite(loss):
+        return out
+    j = cal.parameters.index(f)
+    s2 = unc.residual_variance if unc.residual_variance > 0 else 1.0
+    e_j = np.zeros(len(u))
+    e_j[j] = 1.0  # u_j = ln eta (or ln omega): Lambda ~ exp(-u_j)
+
+    def dchi2(v):
+        ev = evaluate(np.asarray(v, np.float64), data)
+        out_ = jax.device_get(ev)
+        if np.any(np.asarray(out_["status"]) != 0):
+            return np.inf
+        r = np.asarray(out_["r"])
+        return float(r @ r - 2.0 * loss) / s2
+
+    flat = dchi2(u - math.log(FLAT_FACTOR) * e_j)
+    if not flat < DCHI2:
+        return out
+    # linearised profile direction for a shift of u_j: the others follow -H_oo^-1 H_oj
+    cov = unc.covariance_u
+    direction = e_j.copy()
+    if np.all(np.isfinite(cov)) and cov[j, j] > 0:
+        direction = cov[:, j] / cov[j, j]
+    lower = None
+    for t in np.geomspace(0.02, math.log(1e4), 24):  # towards small Lambda (larger eta)
+        if dchi2(u + t * direction) >= DCHI2:
+            lower = math.exp(-t)
+            break
+    names = ", ".join(e.name for e in cal.experiments)
+    bound = (f"Lambda >= {lower:.3g} x its fitted value (95 %, {f} <= {1 / lower:.3g} x its fitted value)"
+             if lower is not None else "no lower bound on Lambda either, within a factor 1e4")
+    out.update(
+        flat=list(range(len(cal.experiments))), fields=[f], lower_factor=lower,
+        warning=(
+            f"Lambda is only bounded (from below), not measured: the profiles of {names} are consistent with the flat limit "
+            f"Lambda -> infinity, where the surface tends to a straight chord at slope mu (raising Lambda {FLAT_FACTOR:g}-fold changes "
+            f"chi^2 by only {flat:.3g} < {DCHI2}); {bound}; the standard errors of {f} and Lambda are not reported"
+        ),
+    )
+    return out

@@ -1,4 +1,15 @@
-"""The compiled least-squares objective: residuals of every experiment's profile against Eq. [2].
+"""The compiled least-squares objective: residuals of every experiment's profiles against the model.
+
+An axial profile's residuals are the Eq. [2] heights minus the measured ones, over sigma. A
+cross-section's (azimuthal profile's) residual of a point is its signed distance from the model's
+free surface (positive above it, outside the bed), over sigma: the surface is sampled at
+``CURVE_POINTS`` points by ``jaxdrum.differentiable_curve`` (shot from the solved inflection
+distance d, so its derivatives carry d's implicit-function-theorem derivatives from
+``solve_surface``) and the distance is to that polyline (``jaxdrum.curve_distance``). With
+``CURVE_POINTS = 257`` the polyline's error in the distance is below 2e-5 R for 0.05 <= Lambda <= 5
+and 1.4e-4 R at Lambda = 50 (measured against 8001 samples; README, Calibration), small against
+the scatter of measured or DEM cross-sections. A calibration without cross-sections compiles
+the same program as before (no curve is sampled).
 
 All experiments are evaluated together by ``jax.vmap`` over their ``Inputs`` inside one
 ``jax.jit``-compiled function, traced once per (fitted parameters, solver settings, number of
@@ -28,9 +39,12 @@ from jaxdrum import Inputs, SolverSettings
 
 from ._params import to_physical
 
-#: Per-experiment features, in this order: y_mid (m), y_end (m), R (m), L (m), Lambda (-).
-FEATURES = ("y_mid", "y_end", "radius", "length", "Lambda")
+#: Per-experiment features, in this order: y_mid (m), y_end (m), R (m), L (m), Lambda (-), the
+#: inflection distance d (units of R), mu (-) and the solver tier (an integer, no derivative).
+FEATURES = ("y_mid", "y_end", "radius", "length", "Lambda", "inflection_distance", "friction", "tier")
 PAD = 16
+#: Samples of the model curve for the cross-section residuals (odd; see the module docstring).
+CURVE_POINTS = 257
 
 
 class ProblemData(NamedTuple):
@@ -44,6 +58,9 @@ class ProblemData(NamedTuple):
         z: axial positions (m), shape (E, N); padding at L / 2.
         y: measured heights (m), shape (E, N); padding 0.
         sqrt_w: 1 / sigma (1/m), or 1 without sigma, and 0 on padding; shape (E, N).
+        az_xy: cross-section points (x, y) (m, origin on the axis), shape (E, M, 2) (M = 0 when
+            no experiment has a cross-section); padding on the axis.
+        az_sqrt_w: their weights as ``sqrt_w``, shape (E, M).
     """
 
     inputs: Inputs
@@ -52,39 +69,63 @@ class ProblemData(NamedTuple):
     z: jax.Array
     y: jax.Array
     sqrt_w: jax.Array
+    az_xy: jax.Array
+    az_sqrt_w: jax.Array
 
 
 def padded_length(n: int) -> int:
     return max(PAD, -(-n // PAD) * PAD)
 
 
+def _lengths(calibration) -> tuple[int, int]:
+    """Padded lengths (N axial, M azimuthal; M = 0 without cross-sections)."""
+    exps = calibration.experiments
+    N = padded_length(max((e.profile.n for e in exps if e.profile is not None), default=0))
+    M = padded_length(max(e.azimuthal.n for e in exps if e.azimuthal is not None)) if calibration.has_azimuthal else 0
+    return N, M
+
+
 def pack(calibration) -> ProblemData:
     """The arrays of a ``Calibration`` (NumPy float64)."""
     exps = calibration.experiments
     E = len(exps)
-    N = padded_length(max(e.profile.n for e in exps))
+    N, M = _lengths(calibration)
     z = np.zeros((E, N))
     y = np.zeros((E, N))
     sw = np.zeros((E, N))
+    xy = np.zeros((E, M, 2))
+    asw = np.zeros((E, M))
     for i, e in enumerate(exps):
-        n = e.profile.n
         z[i, :] = 0.5 * float(e.inputs.length)
-        z[i, :n] = e.profile.z
-        y[i, :n] = e.profile.y
-        sw[i, :n] = 1.0 if e.profile.sigma is None else 1.0 / e.profile.sigma
+        if e.profile is not None:
+            n = e.profile.n
+            z[i, :n] = e.profile.z
+            y[i, :n] = e.profile.y
+            sw[i, :n] = 1.0 if e.profile.sigma is None else 1.0 / e.profile.sigma
+        if e.azimuthal is not None:
+            m = e.azimuthal.n
+            xy[i, :m, 0] = e.azimuthal.x
+            xy[i, :m, 1] = e.azimuthal.y
+            asw[i, :m] = 1.0 if e.azimuthal.sigma is None else 1.0 / e.azimuthal.sigma
     inputs = Inputs(**{f: np.array([float(getattr(e.inputs, f)) for e in exps]) for f in jaxdrum.INPUT_FIELDS})
     use = np.array([0.0 if e.critical_speed_fraction is None else 1.0 for e in exps])
     frac = np.array([0.0 if e.critical_speed_fraction is None else e.critical_speed_fraction for e in exps])
-    return ProblemData(inputs, use, frac, z, y, sw)
+    return ProblemData(inputs, use, frac, z, y, sw, xy, asw)
 
 
 def mask(calibration) -> np.ndarray:
-    """(E, N) boolean: which padded slots hold measured points."""
-    N = padded_length(max(e.profile.n for e in calibration.experiments))
-    m = np.zeros((len(calibration.experiments), N), bool)
+    """Boolean mask of the residual vector r (axial block (E, N) then azimuthal block (E, M),
+    flattened): which slots hold measured points."""
+    N, M = _lengths(calibration)
+    E = len(calibration.experiments)
+    m = np.zeros((E, N), bool)
+    a = np.zeros((E, M), bool)
     for i, e in enumerate(calibration.experiments):
-        m[i, : e.profile.n] = True
-    return m
+        if e.profile is not None:
+            m[i, : e.profile.n] = True
+        if e.azimuthal is not None:
+            a[i, : e.azimuthal.n] = True
+    return np.concatenate([m.ravel(), a.ravel()])
 
 
 def experiment_inputs(fields: tuple[str, ...], u, data: ProblemData) -> Inputs:
@@ -103,25 +144,46 @@ def _features(u, data: ProblemData, fields, settings):
 
     def one(x):
         s = jaxdrum.azimuthal(x, settings)
-        return jnp.stack([s.y_mid, s.y_end, x.radius, x.length, jaxdrum.Lambda(x)]), s.status
+        tier = jax.lax.stop_gradient(s.fallback.astype(x.radius.dtype))
+        d = s.inflection_distance / x.radius
+        return jnp.stack([s.y_mid, s.y_end, x.radius, x.length, jaxdrum.Lambda(x), d, x.friction, tier]), s.status
 
     return jax.vmap(one)(inp)
 
 
-def _residuals(feats, data: ProblemData):
+def model_curves(feats, settings: SolverSettings, n_points: int = CURVE_POINTS):
+    """The model's free surface of each experiment, (E, n_points, 2) (m, origin on the axis),
+    from the features (differentiable in them)."""
+    def one(f):
+        tier = jnp.round(jax.lax.stop_gradient(f[7])).astype(jnp.int32)
+        return f[2] * jaxdrum.differentiable_curve(f[5], f[4], f[6], tier, n_points, settings)
+
+    return jax.vmap(one)(feats)
+
+
+def azimuthal_distances(feats, data: ProblemData, settings: SolverSettings):
+    """Signed distances (m) of the cross-section points from the model curves, (E, M);
+    positive above the surface (outside the bed)."""
+    return jax.vmap(jaxdrum.curve_distance)(data.az_xy, model_curves(feats, settings))
+
+
+def _residuals(feats, data: ProblemData, settings: SolverSettings = SolverSettings()):
     y_mid, y_end, R, L = (feats[:, i : i + 1] for i in range(4))
     model = jaxdrum.axial_profile(data.z, y_mid, y_end, R, L)
-    return (data.sqrt_w * (model - data.y)).ravel()
+    r = (data.sqrt_w * (model - data.y)).ravel()
+    if data.az_xy.shape[1] == 0:  # no cross-sections: the axial program of old
+        return r
+    return jnp.concatenate([r, (data.az_sqrt_w * azimuthal_distances(feats, data, settings)).ravel()])
 
 
 def _evaluate(u, data: ProblemData, fields, settings):
     feats, pullback, status = jax.vjp(lambda uu: _features(uu, data, fields, settings), u, has_aux=True)
     n_feat = feats.size
     (J_feat,) = jax.vmap(pullback)(jnp.eye(n_feat, dtype=feats.dtype).reshape((n_feat,) + feats.shape))
-    r = _residuals(feats, data)
-    dr_dfeat = jax.jacfwd(_residuals)(feats, data).reshape(r.size, n_feat)
+    r = _residuals(feats, data, settings)
+    dr_dfeat = jax.jacfwd(_residuals)(feats, data, settings).reshape(r.size, n_feat)
     J = dr_dfeat @ J_feat
-    (grad,) = pullback(jax.grad(lambda f: 0.5 * jnp.sum(_residuals(f, data) ** 2))(feats))
+    (grad,) = pullback(jax.grad(lambda f: 0.5 * jnp.sum(_residuals(f, data, settings) ** 2))(feats))
     return {"r": r, "J": J, "grad": grad, "features": feats, "J_features": J_feat, "status": status}
 
 
@@ -129,8 +191,8 @@ def _evaluate(u, data: ProblemData, fields, settings):
 def compiled_objective(fields: tuple[str, ...], settings: SolverSettings = SolverSettings()):
     """``evaluate(u, data) -> dict`` for these fitted fields: jit(vmap over experiments), cached.
 
-    Returns r (E*N,), J (E*N, p), grad (p,) of 0.5 |r|^2, features (E, 5) (``FEATURES``),
-    J_features (E*5, p) and status (E,) (0: ok). u is unconstrained (see ``_params``).
+    Returns r (E*N + E*M,), J (E*N + E*M, p), grad (p,) of 0.5 |r|^2, features (E, 8)
+    (``FEATURES``), J_features (E*8, p) and status (E,) (0: ok). u is unconstrained (see ``_params``).
     """
     return jax.jit(functools.partial(_evaluate, fields=fields, settings=settings))
 
@@ -142,7 +204,7 @@ def compiled_loss(fields: tuple[str, ...], settings: SolverSettings = SolverSett
 
     def loss(u, data):
         feats, status = _features(u, data, fields, settings)
-        r = _residuals(feats, data)
+        r = _residuals(feats, data, settings)
         return jnp.where(jnp.all(status == 0), 0.5 * jnp.sum(r * r), jnp.nan)
 
     return jax.jit(jax.vmap(loss, in_axes=(0, None)))

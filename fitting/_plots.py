@@ -1,5 +1,6 @@
-"""Figures of a fit: per experiment, the measured points, the fitted Eq. [2] and the Chou & Lee
-Eq. [1] parabola fitted to the same points, with the residuals below (cm)."""
+"""Figures of a fit: per experiment, the measured axial points, the fitted Eq. [2] and the Chou &
+Lee Eq. [1] parabola fitted to the same points, with the residuals below; and for a cross-section,
+its points over the fitted free surface in the drum, with their signed distances below."""
 
 from __future__ import annotations
 
@@ -12,14 +13,63 @@ import numpy as np
 import jaxdrum
 
 
+def _title(result, i: int) -> str:
+    e = result.calibration.experiments[i]
+    x = result.inputs(i)
+    speed = (f"{e.critical_speed_fraction:.0%} of critical" if e.critical_speed_fraction is not None else f"omega = {float(x.speed):.3g} rad/s")
+    return f"{e.name}: {speed}, fill {float(x.fill):.2f}"
+
+
 def plot_experiment(result, i: int, fig=None):
-    """Figure of experiment i (0-based) of a ``FitResult``: profile (top), residuals (bottom)."""
+    """Figure of experiment i (0-based) of a ``FitResult``: for each of its profiles (axial,
+    cross-section, side by side) the data over the fit (top) and the residuals (bottom)."""
+    e = result.calibration.experiments[i]
+    kinds = [k for k, p in (("axial", e.profile), ("azimuthal", e.azimuthal)) if p is not None]
+    fig = fig or plt.figure(figsize=(6.4 * len(kinds), 5.2))
+    axes = fig.subplots(2, len(kinds), squeeze=False, gridspec_kw={"height_ratios": [3, 1]})
+    for c, kind in enumerate(kinds):
+        (_plot_axial if kind == "axial" else _plot_azimuthal)(result, i, axes[0, c], axes[1, c])
+    fig.tight_layout()
+    return fig
+
+
+def _plot_azimuthal(result, i: int, ax, axr):
+    """Cross-section: drum, measured points, fitted surface (cm); signed distances (mm)."""
+    e = result.calibration.experiments[i]
+    x = result.inputs(i)
+    R = float(x.radius)
+    p = e.azimuthal
+    curve = R * np.asarray(jaxdrum.surface_curve_at(result.inflection_distance[i], result.Lambda[i], float(x.friction),
+                                                    int(result.tier[i]), 201, result.calibration.settings))
+    th = np.linspace(0.0, 2.0 * np.pi, 361)
+    ax.plot(R * np.cos(th) * 100, R * np.sin(th) * 100, color="0.5", lw=1, label="drum shell")
+    if p.sigma is None:
+        ax.plot(p.x * 100, p.y * 100, "o", ms=3, color="0.25", label="measured cross-section")
+    else:
+        ax.errorbar(p.x * 100, p.y * 100, yerr=p.sigma * 100, fmt="o", ms=3, color="0.25", ecolor="0.6",
+                    label="measured cross-section (±sigma)")
+    ax.plot(curve[:, 0] * 100, curve[:, 1] * 100, color="crimson", lw=2,
+            label=f"fitted surface (Eq. [3]), $\Lambda$ = {result.Lambda[i]:.4g}")
+    mid = curve[len(curve) // 2]  # the samples run toe -> inflection point -> shoulder
+    ax.plot([mid[0] * 100], [mid[1] * 100], "D",
+            color="crimson", ms=5, label="inflection point")
+    ax.set_aspect("equal")
+    ax.set_xlabel("horizontal position x (cm), from the drum axis")
+    ax.set_ylabel("height y (cm) above the drum axis")
+    ax.set_title(_title(result, i) + " (cross-section)", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left")
+    axr.axhline(0, color="crimson", lw=1)
+    axr.plot(p.x * 100, result.azimuthal_residuals[i] * 1000, "o", ms=3, color="0.25")
+    axr.set_xlabel("horizontal position x (cm)")
+    axr.set_ylabel("distance above\nthe fit (mm)")
+
+
+def _plot_axial(result, i: int, ax, axr):
     cal = result.calibration
     e = cal.experiments[i]
     x = result.inputs(i)
     R, L = float(x.radius), float(x.length)
-    fig = fig or plt.figure(figsize=(6.4, 5.2))
-    ax, axr = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    axr.sharex(ax)
     z, y, s = e.profile.z, e.profile.y, e.profile.sigma
     zz = np.linspace(0.0, L, 201)
     y2 = np.asarray(jaxdrum.axial_profile(zz, result.y_mid[i], result.y_end[i], R, L))
@@ -33,16 +83,13 @@ def plot_experiment(result, i: int, fig=None):
     ax.plot(zz * 100, y2 * 100, color="crimson", lw=2, label=f"fitted Eq. [2], $\\Lambda$ = {result.Lambda[i]:.4g}")
     ax.plot(zz * 100, y1 * 100, "--", color="navy", lw=1.5, label=f"Chou-Lee Eq. [1] fit: $\\alpha_z$ = {a_z:.3g} 1/m")
     ax.set_ylabel("surface height y (cm)\nabove the drum bottom")
-    speed = (f"{e.critical_speed_fraction:.0%} of critical" if e.critical_speed_fraction is not None else f"omega = {float(x.speed):.3g} rad/s")
-    ax.set_title(f"{e.name}: {speed}, fill {float(x.fill):.2f}", fontsize=10)
+    ax.set_title(_title(result, i), fontsize=10)
     ax.legend(fontsize=8, loc="upper center")
     res = np.asarray(jaxdrum.axial_profile(z, result.y_mid[i], result.y_end[i], R, L)) - y
     axr.axhline(0, color="crimson", lw=1)
     axr.plot(z * 100, res * 1000, "o", ms=3, color="0.25")
     axr.set_xlabel("axial position z (cm)")
     axr.set_ylabel("model - data\n(mm)")
-    fig.tight_layout()
-    return fig
 
 
 def fit_figures(result) -> dict[str, "plt.Figure"]:

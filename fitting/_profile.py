@@ -9,6 +9,14 @@ optionally ``sigma``, in any order; every further line is one point:
 * ``sigma``: standard deviation of that y (m), > 0. Without it, the points are weighted equally
   and the noise level is estimated from the residuals.
 
+An azimuthal (cross-sectional) profile has the columns ``x``, ``y`` and optionally ``sigma``
+(the format ``jaxdrum surface`` writes as ``azimuthal_profile.csv``):
+
+* ``x``, ``y``: a point of the free surface in the drum's cross-section (m), origin on the drum
+  axis, x horizontal, y up, the bed rising to the right (x > 0 at the shoulder); inside the
+  drum, x^2 + y^2 <= R^2;
+* ``sigma``: standard deviation of the point's distance from the surface (m), > 0.
+
 Every problem is reported in one line as ``FILE:LINE: what is wrong``.
 """
 
@@ -26,6 +34,7 @@ import numpy as np
 from jaxdrum import InputError
 
 COLUMNS = ("z", "y", "sigma")
+AZIMUTHAL_COLUMNS = ("x", "y", "sigma")
 
 
 class ProfileError(InputError):
@@ -59,6 +68,32 @@ class Profile:
         return dataclasses.replace(self, y=np.asarray(y, np.float64).copy())
 
 
+@dataclasses.dataclass(frozen=True)
+class AzimuthalProfile:
+    """One measured cross-section of the free surface.
+
+    Attributes:
+        x, y: points of the surface (m), origin on the drum axis, bed rising to the right, (n,).
+        sigma: per-point standard deviations of the distance from the surface (m), (n,), or None.
+        source: the file it was read from (None when built in memory).
+        lines: the file line of each point (1-based), for messages.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    sigma: np.ndarray | None = None
+    source: str | None = None
+    lines: tuple[int, ...] | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.x.shape[0])
+
+    def with_points(self, x, y) -> "AzimuthalProfile":
+        """The same profile with new points (m), e.g. another noise realisation."""
+        return dataclasses.replace(self, x=np.asarray(x, np.float64).copy(), y=np.asarray(y, np.float64).copy())
+
+
 def _where(path, line) -> str:
     return f"{path}:{line}"
 
@@ -74,24 +109,21 @@ def _parse_float(text: str, path, line: int, column: str) -> float:
     return v
 
 
-def read_profile(path: str | os.PathLike) -> Profile:
-    """Read a profile CSV (format in the module docstring) without range checks.
-
-    Raises ``InputError`` for an unreadable file, a bad header, a row with the wrong number of
-    cells or a non-numeric, non-finite or non-positive (sigma) cell, naming file and line.
-    """
+def _read_columns(path, first: str, kind: str):
+    """(first, y, sigma or None, lines, source) of a profile CSV with columns first, y[, sigma]."""
     p = Path(path)
+    columns = (first, "y", "sigma")
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ProfileError(f"{p}: profile file not found") from None
+        raise ProfileError(f"{p}: {kind}profile file not found") from None
     except UnicodeDecodeError:
         raise ProfileError(f"{p}: not a UTF-8 text file") from None
     except OSError as err:
-        raise ProfileError(f"{p}: cannot read profile ({err.strerror or err})") from None
+        raise ProfileError(f"{p}: cannot read {kind}profile ({err.strerror or err})") from None
     header = None
     idx: dict[str, int] = {}
-    z, y, s, lines = [], [], [], []
+    a, y, s, lines = [], [], [], []
     for lineno, line in enumerate(text.splitlines(), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -100,25 +132,25 @@ def read_profile(path: str | os.PathLike) -> Profile:
         if header is None:
             header = cells
             for j, name in enumerate(cells):
-                if name not in COLUMNS:
-                    close = difflib.get_close_matches(name.lower(), COLUMNS, n=1, cutoff=0.5)
+                if name not in columns:
+                    close = difflib.get_close_matches(name.lower(), columns, n=1, cutoff=0.5)
                     hint = f" (did you mean {close[0]!r}?)" if close else ""
                     raise ProfileError(
-                        f"{_where(p, lineno)}: unknown column {name!r}{hint}; the header must name z, y and optionally sigma (metres)"
+                        f"{_where(p, lineno)}: unknown column {name!r}{hint}; the header must name {first}, y and optionally sigma (metres)"
                     )
                 if name in idx:
                     raise ProfileError(f"{_where(p, lineno)}: column {name!r} appears twice in the header")
                 idx[name] = j
-            missing = [c for c in ("z", "y") if c not in idx]
+            missing = [c for c in (first, "y") if c not in idx]
             if missing:
                 raise ProfileError(
                     f"{_where(p, lineno)}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-                    f"the header must name z, y and optionally sigma (metres), got {', '.join(cells)}"
+                    f"the header must name {first}, y and optionally sigma (metres), got {', '.join(cells)}"
                 )
             continue
         if len(cells) != len(header):
             raise ProfileError(f"{_where(p, lineno)}: expected {len(header)} cells ({', '.join(header)}), got {len(cells)}")
-        z.append(_parse_float(cells[idx["z"]], p, lineno, "z"))
+        a.append(_parse_float(cells[idx[first]], p, lineno, first))
         y.append(_parse_float(cells[idx["y"]], p, lineno, "y"))
         if "sigma" in idx:
             v = _parse_float(cells[idx["sigma"]], p, lineno, "sigma")
@@ -127,12 +159,26 @@ def read_profile(path: str | os.PathLike) -> Profile:
             s.append(v)
         lines.append(lineno)
     if header is None:
-        raise ProfileError(f"{p}: empty profile: no header line (expected columns z, y and optionally sigma)")
-    return Profile(
-        z=np.asarray(z, np.float64), y=np.asarray(y, np.float64),
-        sigma=np.asarray(s, np.float64) if "sigma" in idx else None,
-        source=str(p), lines=tuple(lines),
-    )
+        raise ProfileError(f"{p}: empty {kind}profile: no header line (expected columns {first}, y and optionally sigma)")
+    sigma = np.asarray(s, np.float64) if "sigma" in idx else None
+    return np.asarray(a, np.float64), np.asarray(y, np.float64), sigma, tuple(lines), str(p)
+
+
+def read_profile(path: str | os.PathLike) -> Profile:
+    """Read a profile CSV (format in the module docstring) without range checks.
+
+    Raises ``InputError`` for an unreadable file, a bad header, a row with the wrong number of
+    cells or a non-numeric, non-finite or non-positive (sigma) cell, naming file and line.
+    """
+    z, y, sigma, lines, source = _read_columns(path, "z", "")
+    return Profile(z=z, y=y, sigma=sigma, source=source, lines=lines)
+
+
+def read_azimuthal_profile(path: str | os.PathLike) -> AzimuthalProfile:
+    """Read an azimuthal-profile CSV (columns x, y[, sigma], metres, origin on the axis) without
+    range checks; errors as ``read_profile``'s, naming file and line."""
+    x, y, sigma, lines, source = _read_columns(path, "x", "azimuthal ")
+    return AzimuthalProfile(x=x, y=y, sigma=sigma, source=source, lines=lines)
 
 
 def check_profile(profile: Profile, radius: float, length: float, n_parameters: int) -> None:
@@ -156,3 +202,34 @@ def check_profile(profile: Profile, radius: float, length: float, n_parameters: 
         if zi in seen:
             raise ProfileError(f"{_where(src, lines[i])}: duplicate z = {zi!r} m (also on line {seen[zi]})")
         seen[zi] = lines[i]
+
+
+def check_azimuthal_profile(profile: AzimuthalProfile, radius: float, n_parameters: int) -> None:
+    """Range checks of a cross-section against its drum: every point inside the drum,
+    x^2 + y^2 <= R^2 (m), no repeated point, at least as many points as fitted parameters, and
+    points on both sides of the drum's vertical centre line or spread over at least R / 2 in x
+    (a handful of points near one wall cannot place a curve). Raises ``InputError``."""
+    src = profile.source or "azimuthal profile"
+    lines = profile.lines or tuple(range(1, profile.n + 1))
+    if profile.n < max(n_parameters, 1):
+        raise ProfileError(
+            f"{src}: {profile.n} data point{'s' if profile.n != 1 else ''}, fewer than the {n_parameters} fitted parameter{'s' if n_parameters != 1 else ''}"
+        )
+    seen: dict[tuple[float, float], int] = {}
+    for i in range(profile.n):
+        xi, yi = float(profile.x[i]), float(profile.y[i])
+        r = math.hypot(xi, yi)
+        if r > radius * (1.0 + 1e-9):
+            raise ProfileError(
+                f"{_where(src, lines[i])}: point (x, y) = ({xi!r}, {yi!r}) m is outside the drum: its distance from the axis "
+                f"{r:.6g} m exceeds R = {radius:g} m (azimuthal profiles are in metres, origin on the drum axis)"
+            )
+        if (xi, yi) in seen:
+            raise ProfileError(f"{_where(src, lines[i])}: duplicate point ({xi!r}, {yi!r}) m (also on line {seen[(xi, yi)]})")
+        seen[(xi, yi)] = lines[i]
+    span = float(np.max(profile.x) - np.min(profile.x))
+    if span < 0.5 * radius:
+        raise ProfileError(
+            f"{src}: the points span only {span:.3g} m in x, less than R / 2 = {0.5 * radius:g} m: too short a piece of the "
+            "cross-section to place the surface (x is horizontal, origin on the drum axis)"
+        )

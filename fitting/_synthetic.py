@@ -6,6 +6,8 @@ such (no machine-readable Chou & Lee (2009) data exist publicly).
 
 from __future__ import annotations
 
+import math
+
 import jax
 import numpy as np
 
@@ -60,3 +62,37 @@ def predict(calibration: Calibration, values: dict[str, float] | None = None) ->
         np.asarray(jaxdrum.axial_profile(e.profile.z, feats[j, i["y_mid"]], feats[j, i["y_end"]], feats[j, i["radius"]], feats[j, i["length"]]))
         for j, e in enumerate(cal.experiments)
     ]
+
+
+def model_cross_sections(inputs: list[Inputs], settings: SolverSettings = SolverSettings(), n_dense: int = 4001) -> list[np.ndarray]:
+    """The model's free surface of each case (``Inputs`` of scalars, SI units), densely sampled
+    from toe to shoulder: (n_dense, 2) points (x, y) in metres, origin on the drum axis, from one
+    vmapped compiled solve and ``jaxdrum.surface_curve_at`` with the tier that solved each case."""
+    batch = Inputs(**{f: np.array([float(getattr(x, f)) for x in inputs]) for f in jaxdrum.INPUT_FIELDS})
+    sim = jaxdrum.compiled_simulator(("azimuthal",), (), settings, 101, True)
+    out = jax.device_get(sim(batch))
+    if np.any(out["status"] != 0):
+        raise ValueError(f"model_cross_sections: the surface solve failed for cases {np.flatnonzero(out['status'] != 0).tolist()}")
+    az = out["azimuthal"]
+    curves = []
+    for i, x in enumerate(inputs):
+        R = float(x.radius)
+        # the inflection point is d (-sin theta, cos theta) with |theta| < pi / 2: d has the sign of y_mid
+        d = math.copysign(math.hypot(float(az["x_mid"][i]), float(az["y_mid"][i])), float(az["y_mid"][i])) / R
+        c = jaxdrum.surface_curve_at(d, float(out["Lambda"][i]), float(x.friction), int(az["solver_tier"][i]), n_dense, settings)
+        curves.append(R * np.asarray(c))
+    return curves
+
+
+def sample_cross_section(curve: np.ndarray, n_points: int, noise: float, seed: int, span=(0.04, 0.96)) -> np.ndarray:
+    """``n_points`` points (m) equally spaced in arc length along a dense ``curve`` (m) between
+    the fractions ``span`` of its length (away from the shell, so noise keeps them inside the
+    drum), plus independent Gaussian noise of standard deviation ``noise`` (m) on x and on y
+    (``numpy.random.default_rng(seed)``): the distance of a point from the curve then has
+    standard deviation ``noise`` too. Returns (n_points, 2)."""
+    seg = np.hypot(*np.diff(curve, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.linspace(span[0], span[1], n_points) * arc[-1]
+    pts = np.stack([np.interp(s, arc, curve[:, 0]), np.interp(s, arc, curve[:, 1])], axis=1)
+    rng = np.random.default_rng(seed)
+    return pts + rng.normal(0.0, noise, pts.shape)

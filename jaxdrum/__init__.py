@@ -17,6 +17,7 @@ from ._slope import slope_from_rhs, surface_slope
 from ._surface import (
     STATUS_NAMES, AzimuthalSurface, SolverSettings, chord_distance, solve_surface, surface_curve, surface_curve_at,
 )
+from ._curve import curve_distance, differentiable_curve
 from ._axial import V_disp, axial_profile, azimuthal_area, chou_lee, fit_chou_lee
 from ._model import EFFECTS, SENSITIVITY_OUTPUTS, azimuthal, compiled_simulator, simulate
 from ._validate import validate_inputs
@@ -47,7 +48,7 @@ __all__ = [
     "ACCURACY", "ALIASES", "AzimuthalSurface", "EFFECTS", "GRAVITY", "INPUT_FIELDS", "InputError", "Inputs",
     "Lambda", "REGIMES", "Results", "SENSITIVITY_OUTPUTS", "STATUS_NAMES", "Scene", "SolverSettings", "V_disp",
     "axial_profile", "azimuthal", "azimuthal_area", "basal_pressure", "bulk_density", "canonical_input",
-    "chord_distance", "chou_lee", "compiled_simulator", "critical_speed", "enable_compilation_cache",
+    "chord_distance", "chou_lee", "curve_distance", "differentiable_curve", "compiled_simulator", "critical_speed", "enable_compilation_cache",
     "fit_chou_lee", "froude", "plot_axial", "plot_azimuthal", "plot_sweep", "scene_figures", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
     "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve", "surface_curve_at",
     "surface_slope", "validate_inputs", "write_results",
