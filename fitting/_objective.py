@@ -161,29 +161,41 @@ def model_curves(feats, settings: SolverSettings, n_points: int = CURVE_POINTS):
     return jax.vmap(one)(feats)
 
 
-def azimuthal_distances(feats, data: ProblemData, settings: SolverSettings):
-    """Signed distances (m) of the cross-section points from the model curves, (E, M);
-    positive above the surface (outside the bed)."""
-    return jax.vmap(jaxdrum.curve_distance)(data.az_xy, model_curves(feats, settings))
+def azimuthal_distances(feats, data: ProblemData, settings: SolverSettings, curves=None):
+    """Signed distances (m) of the cross-section points from the model curves (E, n, 2) (m;
+    default: ``model_curves(feats)``), (E, M); positive above the surface (outside the bed)."""
+    curves = model_curves(feats, settings) if curves is None else curves
+    return jax.vmap(jaxdrum.curve_distance)(data.az_xy, curves)
 
 
-def _residuals(feats, data: ProblemData, settings: SolverSettings = SolverSettings()):
+def _residuals(feats, data: ProblemData, settings: SolverSettings = SolverSettings(), curves=None):
     y_mid, y_end, R, L = (feats[:, i : i + 1] for i in range(4))
     model = jaxdrum.axial_profile(data.z, y_mid, y_end, R, L)
     r = (data.sqrt_w * (model - data.y)).ravel()
     if data.az_xy.shape[1] == 0:  # no cross-sections: the axial program of old
         return r
-    return jnp.concatenate([r, (data.az_sqrt_w * azimuthal_distances(feats, data, settings)).ravel()])
+    return jnp.concatenate([r, (data.az_sqrt_w * azimuthal_distances(feats, data, settings, curves)).ravel()])
+
+
+def _residual_fn(feats0, data: ProblemData, settings: SolverSettings):
+    """f -> residuals, with the model curves linearised at feats0 (exact value and first
+    derivative there): the curves and their Jacobian are then traced and computed once, not once
+    for r, once for dr/dfeat and once for the gradient (a third of the compile time)."""
+    if data.az_xy.shape[1] == 0:
+        return lambda f: _residuals(f, data, settings)
+    curves0, lin = jax.linearize(lambda f: model_curves(f, settings), feats0)
+    return lambda f: _residuals(f, data, settings, curves0 + lin(f - feats0))
 
 
 def _evaluate(u, data: ProblemData, fields, settings):
     feats, pullback, status = jax.vjp(lambda uu: _features(uu, data, fields, settings), u, has_aux=True)
     n_feat = feats.size
     (J_feat,) = jax.vmap(pullback)(jnp.eye(n_feat, dtype=feats.dtype).reshape((n_feat,) + feats.shape))
-    r = _residuals(feats, data, settings)
-    dr_dfeat = jax.jacfwd(_residuals)(feats, data, settings).reshape(r.size, n_feat)
+    residuals = _residual_fn(feats, data, settings)
+    r = residuals(feats)
+    dr_dfeat = jax.jacfwd(residuals)(feats).reshape(r.size, n_feat)
     J = dr_dfeat @ J_feat
-    (grad,) = pullback(jax.grad(lambda f: 0.5 * jnp.sum(_residuals(f, data, settings) ** 2))(feats))
+    (grad,) = pullback(jax.grad(lambda f: 0.5 * jnp.sum(residuals(f) ** 2))(feats))
     return {"r": r, "J": J, "grad": grad, "features": feats, "J_features": J_feat, "status": status}
 
 
