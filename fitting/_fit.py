@@ -222,7 +222,7 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
                 f"{'underestimates' if p_hi < p_lo else 'overestimates'} the scatter about the model, or the model does not fit; standard errors assume the sigmas are right"
             )
     residuals, az_residuals = _split_residuals(cal, r)
-    bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc)
+    bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc, feats[:, _F["Lambda"]])
     for i in bounded["flat"]:
         se["Lambda"][i] = np.nan
     if bounded["warning"]:
@@ -263,8 +263,12 @@ def _split_residuals(cal: Calibration, r: np.ndarray):
 
 #: Factor by which Lambda is raised to test the flat (straight-chord) limit.
 FLAT_FACTOR = 1e3
-#: Delta chi^2 of a two-sided 95 % interval of one parameter.
+#: Delta chi^2 of a two-sided 95 % interval of one parameter (the reported bound).
 DCHI2 = 3.841
+#: Delta chi^2 (3 sigma) below which the flat limit counts as consistent with the data.
+DCHI2_FLAT = 9.0
+#: Standard error of ln Lambda above which a Gauss-Newton error bar means nothing (100 %).
+MAX_LN_LAMBDA_SE = 1.0
 
 
 def _lambda_field(fields) -> str | None:
@@ -275,14 +279,17 @@ def _lambda_field(fields) -> str | None:
     return None
 
 
-def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc) -> dict:
+def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc, Lambda) -> dict:
     """Is Lambda only bounded (from below) by these data?
 
     At large Lambda the surface tends to the straight chord at slope mu and the data stop
     depending on Lambda: a fit can then report a finite Lambda with an error bar that means
     nothing. The test: raise Lambda of every experiment by ``FLAT_FACTOR`` (through eta, or omega
     when eta is not fitted; the other parameters at their fitted values) and compare the loss:
-    if 2 Delta loss / s^2 < ``DCHI2`` (95 %), the data are consistent with the flat limit. Then
+    if 2 Delta loss / s^2 < ``DCHI2_FLAT`` (3 sigma), the data cannot exclude the flat limit; and
+    if the Gauss-Newton standard error of ln Lambda exceeds ``MAX_LN_LAMBDA_SE`` (100 %), the
+    quadratic approximation behind the error bar does not hold. Either way Lambda is only
+    bounded. Then
     the lower bound on Lambda (upper bound on eta) is located on the same line towards small
     Lambda, along the linearised profile direction (the other parameters following their
     Gauss-Newton conditional optimum), where 2 Delta loss / s^2 reaches DCHI2.
@@ -294,8 +301,8 @@ def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc) -> dict:
     """
     out = {"flat": [], "fields": [], "warning": None, "lower_factor": None}
     f = _lambda_field(cal.parameters)
-    if f is None or not np.isfinite(loss):
-        return out
+    if f is None or not np.isfinite(loss) or not unc.identifiable[cal.parameters.index(f)]:
+        return out  # (a non-identifiable eta, e.g. with omega, has its own warning)
     j = cal.parameters.index(f)
     s2 = unc.residual_variance if unc.residual_variance > 0 else 1.0
     e_j = np.zeros(len(u))
@@ -310,7 +317,8 @@ def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc) -> dict:
         return float(r @ r - 2.0 * loss) / s2
 
     flat = dchi2(u - math.log(FLAT_FACTOR) * e_j)
-    if not flat < DCHI2:
+    se_ln = math.sqrt(unc.covariance_u[j, j]) if np.isfinite(unc.covariance_u[j, j]) else math.inf
+    if not (flat < DCHI2_FLAT or se_ln > MAX_LN_LAMBDA_SE):
         return out
     # linearised profile direction for a shift of u_j: the others follow -H_oo^-1 H_oj
     cov = unc.covariance_u
@@ -323,14 +331,19 @@ def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc) -> dict:
             lower = math.exp(-t)
             break
     names = ", ".join(e.name for e in cal.experiments)
-    bound = (f"Lambda >= {lower:.3g} x its fitted value (95 %, {f} <= {1 / lower:.3g} x its fitted value)"
-             if lower is not None else "no lower bound on Lambda either, within a factor 1e4")
+    value = math.exp(u[j])
+    if lower is not None:
+        lams = ", ".join(f"Lambda[{e.name}] >= {lam * lower:.4g}" for e, lam in zip(cal.experiments, Lambda))
+        bound = f"95 % bounds: {lams}, {f} <= {value / lower:.4g} {unit(f)}"
+    else:
+        bound = "no lower bound on Lambda either, within a factor 1e4 of the fit"
     out.update(
         flat=list(range(len(cal.experiments))), fields=[f], lower_factor=lower,
         warning=(
-            f"Lambda is only bounded (from below), not measured: the profiles of {names} are consistent with the flat limit "
+            f"Lambda is only bounded (from below), not measured: the profiles of {names} hardly tell the surface from the flat limit "
             f"Lambda -> infinity, where the surface tends to a straight chord at slope mu (raising Lambda {FLAT_FACTOR:g}-fold changes "
-            f"chi^2 by only {flat:.3g} < {DCHI2}); {bound}; the standard errors of {f} and Lambda are not reported"
+            f"chi^2 by only {flat:.3g}; the Gauss-Newton error of ln Lambda would be {se_ln:.2g}); {bound}; "
+            f"the standard errors of {f} and Lambda are not reported"
         ),
     )
     return out

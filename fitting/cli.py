@@ -15,8 +15,8 @@ import time
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "fit", help="calibrate parameters (e.g. eta, mu) against measured axial profiles",
-        description="Fit the [fit] parameters of a calibration TOML to its [[experiment]] profiles (CSV: z, y[, sigma] in m).",
+        "fit", help="calibrate parameters (e.g. eta, mu) against measured axial profiles and cross-sections",
+        description="Fit the [fit] parameters of a calibration TOML to its [[experiment]] profiles (CSV: z, y[, sigma] in m) and cross-sections (azimuthal_profile CSV: x, y[, sigma] in m, origin on the drum axis).",
     )
     p.add_argument("calibration", help="calibration TOML file (a scene with [fit] and [[experiment]] tables)")
     p.add_argument("--out", default="jaxdrum-fit", help="output directory (default: ./jaxdrum-fit)")

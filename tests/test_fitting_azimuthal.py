@@ -164,16 +164,16 @@ def test_loss_gradient_matches_finite_differences(example):
 
 
 def test_nearly_flat_surface_says_lambda_is_only_bounded(example):
-    """At a tiny eta (Lambda ~ 5e3) the surface is the straight chord to far below the noise:
+    """At a tiny eta (Lambda ~ 1e4) the surface is the straight chord to far below the noise:
     the fit must say Lambda is only bounded and report no error bar for eta."""
-    eta_true = 4e-6
+    eta_true = 4e-7
     inputs = [e.inputs.replace(granular_viscosity=eta_true, friction=0.45) for e in example.experiments]
     pts = [fitting.sample_cross_section(c, 40, NOISE, s) for c, s in zip(fitting.model_cross_sections(inputs), (3, 4))]
-    cal = example.with_azimuthal(pts).with_start(granular_viscosity=4e-5)
+    cal = example.with_azimuthal(pts).with_start(granular_viscosity=4e-6)
     r = fitting.fit(cal)
     w = [x for x in r.warnings if "only bounded" in x]
     assert w, r.warnings
-    assert "Lambda" in w[0] and "slow_xs" in w[0]
+    assert "Lambda" in w[0] and "slow_xs" in w[0] and "flat limit" in w[0]
     assert math.isnan(r.stderr_of("eta")) and np.all(np.isnan(r.Lambda_stderr))
     assert math.isfinite(r.stderr_of("mu")) and abs(r["mu"] - 0.45) < 5 * r.stderr_of("mu")
     d = r.as_dict()
