@@ -44,7 +44,8 @@ def synthetic_heights(inputs: list[Inputs], z: list[np.ndarray], noise: float, s
 
 def predict(calibration: Calibration, values: dict[str, float] | None = None) -> list[np.ndarray]:
     """Eq. [2] heights (m) at every experiment's measured z, at ``values`` of the fitted parameters
-    (field names or aliases; default: the starting guesses), using the fit's own compiled objective."""
+    (field names or aliases; default: the starting guesses), using the fit's own compiled objective
+    (None for an experiment without an axial profile)."""
     from ._params import canonical_parameter
 
     cal = calibration
@@ -59,6 +60,7 @@ def predict(calibration: Calibration, values: dict[str, float] | None = None) ->
     feats = np.asarray(out["features"])
     i = {n: k for k, n in enumerate(FEATURES)}
     return [
+        None if e.profile is None else
         np.asarray(jaxdrum.axial_profile(e.profile.z, feats[j, i["y_mid"]], feats[j, i["y_end"]], feats[j, i["radius"]], feats[j, i["length"]]))
         for j, e in enumerate(cal.experiments)
     ]

@@ -257,9 +257,8 @@ def test_cross_section_without_x_column(tmp_path, capsys):
     text = GOOD_XS.replace("x,y,sigma", "z,y,sigma")
     err = _expect_error(capsys, _calib(tmp_path, text), "unknown column 'z'", "x, y and optionally sigma")
     assert f"a.csv:{_HEAD}:" in err
-    text = GOOD_XS.replace("x,y,sigma", "y,sigma")
-    _expect_error(capsys, _calib(tmp_path, "\n".join(l.split(",", 1)[1] if not l.startswith("#") else l for l in text.splitlines())),
-                  "missing column x")
+    no_x = "\n".join(l if l.startswith("#") else l.split(",", 1)[1] for l in GOOD_XS.splitlines()) + "\n"  # header y,sigma
+    _expect_error(capsys, _calib(tmp_path, no_x), "missing column x;")
 
 
 def test_cross_section_too_short_or_too_few_points(tmp_path, capsys):
