@@ -44,6 +44,8 @@ class FitResult:
         evaluations: calls of the compiled objective.
         warnings: plain-language warnings (non-identifiability, correlations, chi^2, convergence).
         elapsed_s: wall time of the fit (s).
+        lambda_bounded: when Lambda is only bounded by the data (``lambda_bounds``): the parameter
+            whose error bar was withdrawn and the bound factor; else None.
     """
 
     calibration: Calibration
@@ -71,6 +73,7 @@ class FitResult:
     elapsed_s: float
     u: np.ndarray
     azimuthal_residuals: list = dataclasses.field(default_factory=list)
+    lambda_bounded: dict | None = None
     inflection_distance: np.ndarray | None = None
     tier: np.ndarray | None = None
 
@@ -149,6 +152,7 @@ class FitResult:
             "evaluations": self.evaluations,
             "message": self.message,
             "warnings": list(self.warnings),
+            "lambda_only_bounded": self.lambda_bounded,
             "noise": "sigma column of the profiles" if cal.weighted else "estimated from the residuals (no sigma column)",
             "residual_variance": unc.residual_variance,
             "chi2": 2 * self.loss if cal.weighted else None,
@@ -235,7 +239,8 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
         calibration=cal, parameters=fields, value=value, stderr=unc.stderr, start=np.asarray(cal.start, float),
         uncertainty=unc, Lambda=feats[:, _F["Lambda"]], Lambda_stderr=se["Lambda"],
         y_mid=feats[:, _F["y_mid"]], y_mid_stderr=se["y_mid"], y_end=feats[:, _F["y_end"]], y_end_stderr=se["y_end"],
-        residuals=residuals, azimuthal_residuals=az_residuals, inflection_distance=feats[:, _F["inflection_distance"]],
+        residuals=residuals, azimuthal_residuals=az_residuals,
+        lambda_bounded={"parameter": bounded["fields"][0], "lower_factor": bounded["lower_factor"]} if bounded["warning"] else None, inflection_distance=feats[:, _F["inflection_distance"]],
         tier=feats[:, _F["tier"]].astype(int), loss=ev.loss, loss_history=res.history, converged=res.converged,
         message=res.message, iterations=res.lbfgs_iterations + res.lm_iterations, lbfgs_iterations=res.lbfgs_iterations,
         lm_iterations=res.lm_iterations, evaluations=res.evaluations, warnings=warnings,

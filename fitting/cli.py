@@ -25,9 +25,9 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_fit)
 
 
-def _fmt(v: float, s: float) -> str:
+def _fmt(v: float, s: float, bounded: bool = False) -> str:
     if not math.isfinite(s):
-        return f"{v:.6g} (not identifiable)"
+        return f"{v:.6g} (only bounded by the data: see the warning)" if bounded else f"{v:.6g} (not identifiable)"
     return f"{v:.6g} ± {s:.3g}  ({s / abs(v):.2%})" if v else f"{v:.6g} ± {s:.3g}"
 
 
@@ -36,10 +36,11 @@ def summary(result) -> str:
     from ._params import unit
 
     lines = []
+    bounded = getattr(result, "lambda_bounded", None)
     for f, v, s in zip(result.parameters, result.value, result.stderr):
-        lines.append(f"  {f} = {_fmt(float(v), float(s))} {unit(f)}")
+        lines.append(f"  {f} = {_fmt(float(v), float(s), bool(bounded) and bounded['parameter'] == f)} {unit(f)}")
     for e, lam, ls in zip(result.calibration.experiments, result.Lambda, result.Lambda_stderr):
-        lines.append(f"  Lambda[{e.name}] = {_fmt(float(lam), float(ls))}")
+        lines.append(f"  Lambda[{e.name}] = {_fmt(float(lam), float(ls), bool(bounded))}")
     state = "converged" if result.converged else "NOT converged"
     lines.append(
         f"  loss = {result.loss:.6g}, {state} ({result.message}) after {result.iterations} iterations "

@@ -178,6 +178,11 @@ def test_nearly_flat_surface_says_lambda_is_only_bounded(example):
     assert math.isfinite(r.stderr_of("mu")) and abs(r["mu"] - 0.45) < 5 * r.stderr_of("mu")
     d = r.as_dict()
     assert d["parameters"]["granular_viscosity"]["stderr"] is None
+    assert d["lambda_only_bounded"]["parameter"] == "granular_viscosity"
+    from fitting.cli import summary
+
+    text = summary(r)
+    assert "only bounded by the data" in text and "±" not in text.splitlines()[0]  # eta: no error bar
 
 
 @pytest.fixture(scope="module")
