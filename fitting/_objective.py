@@ -6,8 +6,8 @@ free surface (positive above it, outside the bed), over sigma: the surface is sa
 ``CURVE_POINTS`` points by ``jaxdrum.differentiable_curve`` (shot from the solved inflection
 distance d, so its derivatives carry d's implicit-function-theorem derivatives from
 ``solve_surface``) and the distance is to that polyline (``jaxdrum.curve_distance``). With
-``CURVE_POINTS = 257`` the polyline's error in the distance is 1.1e-6 to 8.5e-6 R for
-0.05 <= Lambda <= 5 (measured against 4001 samples for points within 0.02 R of the curve;
+``CURVE_POINTS = 257`` the polyline's error in the distance is 1.3e-7 to 8.5e-6 R for
+0.02 <= Lambda <= 50 (measured against 4001 samples for points within 0.02 R of the curve;
 129 points: up to 3.3e-5 R, 513: up to 2.2e-6 R; README, Calibration): about 1 um in a 15 cm
 drum, small against the scatter of measured or DEM cross-sections. A calibration without cross-sections compiles
 the same program as before (no curve is sampled).
