@@ -235,6 +235,9 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
             j = fields.index(f)
             unc.stderr[j] = np.nan
             unc.identifiable[j] = False
+            for m_ in (unc.covariance, unc.correlation):
+                m_[j, :] = np.nan
+                m_[:, j] = np.nan
     return FitResult(
         calibration=cal, parameters=fields, value=value, stderr=unc.stderr, start=np.asarray(cal.start, float),
         uncertainty=unc, Lambda=feats[:, _F["Lambda"]], Lambda_stderr=se["Lambda"],
