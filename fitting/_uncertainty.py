@@ -78,6 +78,25 @@ def _combination(fields, v) -> str:
     return f"{names[0]} {'*' if k > 0 else '/'} {names[1]}{power}"
 
 
+#: |u| beyond which a parameter is taken to sit on a bound of its range (sigmoid(25) = 1 - 1.4e-11;
+#: exp(-25) = 1.4e-11 of the unit)
+U_BOUND = 25.0
+
+
+def _at_bound(fields: tuple[str, ...], u: np.ndarray) -> np.ndarray:
+    """Per parameter, "" or which bound its unconstrained coordinate u has run to ("lower bound 0", ...)."""
+    from ._params import FITTABLE, MU_MAX
+
+    out = np.full(len(fields), "", dtype=object)
+    for i, f in enumerate(fields):
+        lo, hi, _ = FITTABLE[f]
+        if u[i] < -U_BOUND:
+            out[i] = f"lower bound {lo:g}"
+        elif u[i] > U_BOUND:
+            out[i] = "upper bound infinity" if hi is None else f"upper bound {'sqrt(3)' if hi == MU_MAX else format(hi, 'g')}"
+    return out
+
+
 def laplace(fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray, weighted: bool, n_points: int) -> Uncertainty:
     """Gauss-Newton covariance and identifiability diagnostics (see the module docstring).
 
@@ -109,6 +128,8 @@ def laplace(fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray
     for j in range(null.shape[1]):
         identifiable &= np.abs(null[:, j]) <= NULL_WEIGHT
     identifiable &= ~no_effect
+    at_bound = _at_bound(fields, u)
+    identifiable &= at_bound == ""
     pinv = (V[:, keep] / w[keep]) @ V[:, keep].T
     cov_log = s2 * pinv / np.outer(d, d)
     cov_log[~identifiable, :] = np.nan
@@ -120,8 +141,14 @@ def laplace(fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov_log / np.outer(sd, sd)
     warnings: list[str] = []
-    for i in np.flatnonzero(no_effect):
-        warnings.append(f"{fields[i]} is not identifiable: the profiles do not depend on it at all; its standard error is not reported")
+    for i in np.flatnonzero(no_effect | (at_bound != "")):
+        if at_bound[i]:
+            warnings.append(
+                f"{fields[i]} ran to its {at_bound[i]}: the best fit lies at the edge of the model's range, so the model "
+                f"does not describe these data with {fields[i]} inside it; its standard error is not reported"
+            )
+        else:
+            warnings.append(f"{fields[i]} is not identifiable: the profiles do not depend on it at all; its standard error is not reported")
     for j in range(null.shape[1]):
         v = null[:, j]
         involved = [fields[i] for i in range(p) if abs(v[i]) > NULL_WEIGHT and not no_effect[i]]

@@ -282,3 +282,20 @@ def test_shipped_cross_sections_are_labelled_synthetic():
     for f in ("synthetic_xs_30pct.csv", "synthetic_xs_55pct.csv"):
         assert (DATA / f).read_text().startswith("# SYNTHETIC DATA - NOT A MEASUREMENT")
     assert "SYNTHETIC" in EXAMPLE.read_text()
+
+
+def test_parameter_at_its_bound_is_reported_as_such():
+    """A fit that runs mu to 0 (as DEM cross-sections steeper than any Zik surface do) says the
+    parameter ran to its bound, not that the data do not depend on it, and gives no error bar."""
+    from fitting._uncertainty import laplace
+
+    rng = np.random.default_rng(0)
+    J = np.stack([rng.normal(size=40), np.zeros(40)], axis=1)  # d r / d u: mu's column has vanished
+    r = rng.normal(size=40)
+    unc = laplace(("granular_viscosity", "friction"), np.array([np.log(0.03), -38.0]), J, r, True, 40)
+    assert list(unc.identifiable) == [True, False]
+    assert np.isfinite(unc.stderr[0]) and np.isnan(unc.stderr[1])
+    assert any("friction ran to its lower bound 0" in w for w in unc.warnings), unc.warnings
+    assert not any("do not depend on it" in w for w in unc.warnings)
+    inside = laplace(("granular_viscosity", "friction"), np.array([np.log(0.03), -3.0]), J, r, True, 40)
+    assert any("friction is not identifiable" in w for w in inside.warnings)
