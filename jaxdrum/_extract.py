@@ -15,7 +15,11 @@ right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
    per frame, and their mean. Near the shell the kernel reaches where no centre can lie
    (r > R - a); the field is divided by the fraction of each cell's kernel that lies where
    centres can (normalised convolution), so the bed keeps its bulk value up to the wall and the
-   level set is not pulled in there. A tracer location deposits its residence time the same way
+   level set is not pulled in there. The correction is capped: a corrected cell rises at most to
+   the bulk value (step 2; never below its uncorrected value), what a kernel full of bed holds.
+   Uncapped, the shell's ordering of centres into a layer at r = R - a (which the correction
+   assumes spread evenly) amplified the outermost cells to solids fractions of 1.3-1.8 in DEM
+   output, and lifted a sparse layer carried up the shell above half the bulk. A tracer location deposits its residence time the same way
    (kernel radius the larger of the particle radius and R sqrt(300 / n), n the locations in the
    slab, so that a kernel holds ~300 of them), normalised by the total time: an occupancy
    density (1/m^3).
@@ -26,9 +30,18 @@ right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
    photo, the grey levels inside the drum circle are the field and the Otsu threshold between
    bed and air is the level.
 3. **Free surface.** The contour's points farther than a wall margin (1.2 d; a photo: 3 pixels)
-   from the shell are the free surface; the longest such run is kept and oriented from the toe
-   (lower end) to the shoulder (upper end); each end is continued to the shell r = R along a
-   parabola fitted (in the frame of its least-squares line) over its last 3 margins of arc. The
+   from the shell are candidates; the longest such run is kept and oriented from the toe
+   (lower end) to the shoulder (upper end). A free surface of the model is a graph y(x), x
+   growing from toe to shoulder: from the run's point closest to the axis, the run is cut on
+   each side where x stops advancing, i.e. over the next margin of arc x advances less than
+   sin 10 deg of it (the contour turns within 10 deg of vertical or back: along the shell or
+   round a layer on it). At the shoulder the shell moves up out of the bed and (rough) carries
+   particles up with it: their centres lie at least a from the shell and they reach the field a
+   kernel support (a + 3 sigma_smooth) further, so the shoulder end is cut at a margin of
+   a + that support (1.75 d by default) from the shell. Each end is continued to the shell
+   r = R along a parabola fitted (in the frame of its least-squares line) over its last 3
+   margins of arc (a straight line where the parabola would turn within 10 deg of vertical or
+   back before the shell). The
    profile points are this curve resampled evenly in arc length, about one point per particle
    diameter (21 to 201 points).
 4. **Features.** Inflection point (x_mid, y_mid): the point of the profile closest to the axis
@@ -66,6 +79,8 @@ _MARGIN = 1.2
 _WINDOW = 3.0
 #: tracer locations per kernel area (pi R^2 / n_slab per location)
 _TRACER_COUNT = 300.0
+#: a free surface is a graph y(x) no steeper than 80 deg: x advances at least sin(10 deg) per arc
+_STEEP = float(np.sin(np.radians(10.0)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,6 +232,16 @@ def _normalise(F, cover):
     return np.where(cover > 0.25, F / np.maximum(cover, 0.25), F)
 
 
+def _cap(corrected, raw, bulk):
+    """The shell correction limited to what a full kernel of bed holds: a corrected cell may rise
+    to the bulk value but not beyond it (nor below its uncorrected value). Dividing by the coverage
+    assumes centres spread evenly up to r = R - a; the shell orders them into a layer at R - a,
+    so the outermost cells, whose kernel sees little besides that layer, would be amplified well
+    past the bulk (to solids fractions above 1), and a sparse layer carried up the shell above the
+    bed past half the bulk value."""
+    return np.minimum(corrected, np.maximum(raw, bulk))
+
+
 # --------------------------------------------------------------------------- curve geometry
 def _arclength(P):
     return np.r_[0.0, np.cumsum(np.hypot(*np.diff(P, axis=0).T))]
@@ -242,8 +267,9 @@ def _to_shell(p, u, R):
     return p + t * u
 
 
-def _surface_line(field, grid: _Grid, level: float, R: float, margin: float):
-    """The free surface as a polyline from toe to shoulder (m), ends on the shell; None if none."""
+def _surface_line(field, grid: _Grid, level: float, R: float, margin: float, shoulder_margin: float | None = None):
+    """The free surface as a polyline from toe to shoulder (m), ends on the shell; None if none.
+    ``shoulder_margin`` (m, at least ``margin``): the wall margin at the shoulder end."""
     from skimage import measure
 
     best, best_len = None, 0.0
@@ -268,23 +294,61 @@ def _surface_line(field, grid: _Grid, level: float, R: float, margin: float):
         return None
     if best[0, 1] > best[-1, 1]:
         best = best[::-1]
+    sx = 1.0 if best[-1, 0] >= best[0, 0] else -1.0  # x grows from toe to shoulder (-1: bed rising left)
+    best = _graph_part(best, sx, margin)
+    if best is None:
+        return None
+    if shoulder_margin is not None and shoulder_margin > margin:
+        keep = np.flatnonzero(np.hypot(best[:, 0], best[:, 1]) < R - shoulder_margin)
+        if len(keep) < 3:
+            return None
+        best = best[: keep[-1] + 1]
     s = _arclength(best)
     win = _WINDOW * margin
+    win_end = _WINDOW * max(margin, shoulder_margin or 0.0)
     head = best[s <= min(win, s[-1] / 4) + 1e-15]
-    tail = best[s >= s[-1] - min(win, s[-1] / 4) - 1e-15]
+    tail = best[s >= s[-1] - min(win_end, s[-1] / 4) - 1e-15]
     if len(head) < 2:
         head = best[:2]
     if len(tail) < 2:
         tail = best[-2:]
-    toe = _extend(head[::-1], R, margin)
-    shoulder = _extend(tail, R, margin)
+    toe = _extend(head[::-1], R, margin, -sx)
+    shoulder = _extend(tail, R, margin, sx)
     return np.vstack([toe[::-1], best, shoulder])
 
 
-def _extend(Q, R, margin):
+def _graph_part(P, sx, margin):
+    """The part of the run P (toe -> shoulder) that is a graph y(x): from its point closest to the
+    axis, out to where x stops advancing, i.e. where over the next ``margin`` of arc x advances (in
+    the sense sx) less than sin(10 deg) of that arc: the curve turns within 10 deg of vertical or
+    back (a contour along the shell, or round a layer on it), beyond the grid's noise. None if
+    fewer than 3 points remain."""
+    s = _arclength(P)
+    x = sx * P[:, 0]
+    i0 = int(np.argmin(np.hypot(P[:, 0], P[:, 1])))
+    lo, hi = 0, len(P) - 1
+    for i in range(i0, len(P)):  # towards the shoulder
+        j = int(np.searchsorted(s, s[i] + margin))
+        if j >= len(P):
+            break
+        if x[j] - x[i] < _STEEP * (s[j] - s[i]):
+            hi = i
+            break
+    for i in range(i0, -1, -1):  # towards the toe
+        j = int(np.searchsorted(s, s[i] - margin, side="right")) - 1
+        if j < 0:
+            break
+        if x[i] - x[j] < _STEEP * (s[i] - s[j]):
+            lo = i
+            break
+    return P[lo:hi + 1] if hi - lo >= 2 else None
+
+
+def _extend(Q, R, margin, sx=None):
     """Points continuing the end Q[-1] of the run Q (ordered towards that end) to the shell r = R:
     a parabola fitted in the frame of Q's total-least-squares line (a straight line where the fit
-    is poor or never reaches the shell)."""
+    is poor, never reaches the shell, or turns on the way within 10 deg of vertical or back, so
+    that the continued surface stays a graph y(x); sx: the sense of x along Q, +1 or -1)."""
     u = _direction(Q)
     line = _to_shell(Q[-1], u, R)[None]
     if len(Q) < 5:
@@ -303,6 +367,10 @@ def _extend(Q, R, margin):
     j = out[0]
     f = (R - r[j - 1]) / (r[j] - r[j - 1])
     end = pts[j - 1] + f * (pts[j] - pts[j - 1])
+    if sx is not None:  # the parabola's own course (its start lies within the fit's residual of Q[-1])
+        step = np.diff(np.vstack([pts[:j], end]), axis=0)
+        if np.any(sx * step[:, 0] < _STEEP * np.hypot(step[:, 0], step[:, 1])):
+            return line
     return np.vstack([pts[1:j], end])
 
 
@@ -460,20 +528,27 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     smooth = 0.25 * d if smoothing is None else float(smoothing)
     kern = _kernel(ka, h, smooth)
     slab = z1 - z0
-    per = _deposit(pos[sel, 0], pos[sel, 1], w_all[sel], frame[sel], nf, grid, kern)
-    per = _normalise(per, _coverage(grid, R - a, kern)[None])
+    raw = _deposit(pos[sel, 0], pos[sel, 1], w_all[sel], frame[sel], nf, grid, kern)
     if tracer:
         tot = np.bincount(frame, weights=w_all, minlength=nf)  # time per block (s), whole length
-        per = per / (h * h * slab * np.where(tot > 0, tot, 1.0))[:, None, None]
+        raw = raw / (h * h * slab * np.where(tot > 0, tot, 1.0))[:, None, None]
     else:
-        per = per / (h * h * slab)
+        raw = raw / (h * h * slab)
+    per = _normalise(raw, _coverage(grid, R - a, kern)[None])
     present = np.bincount(frame[sel], minlength=nf) > 0
-    mean = per[present].mean(axis=0)
-    bulk, level = _bulk_and_level(mean, grid, R, d, ka)
+    # the bulk value comes from cells 2 d inside the shell, whose kernel the shell does not cut
+    bulk, level = _bulk_and_level(per[present].mean(axis=0), grid, R, d, ka)
     if bulk is None or not bulk > 0:
         raise InputError(f"{src}: the field of the central part is uniform: no bed and no free surface to find")
+    per = _cap(per, raw, bulk)
+    del raw
+    mean = per[present].mean(axis=0)
     margin = _MARGIN * d
-    P = _surface_line(mean, grid, level, R, margin)
+    # above the shoulder the shell, moving up out of the bed, carries particles (a rough shell: a
+    # layer touching it); they reach the field up to a kernel support beyond their centres, which
+    # lie at least a from the shell: the shoulder end is cut that far from the shell
+    shoulder_margin = max(margin, a + ka + 3.0 * smooth)
+    P = _surface_line(mean, grid, level, R, margin, shoulder_margin)
     if P is None:
         raise InputError(f"{src}: no free surface: the {'occupancy' if tracer else 'solids fraction'} never crosses half its bulk value inside the drum")
     feats = _features(P, R)
@@ -487,7 +562,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     Q = _resample(P, n_pts)
     lines, fts = [], []
     for f in range(nf):
-        Pf = _surface_line(per[f], grid, level, R, margin) if present[f] else None
+        Pf = _surface_line(per[f], grid, level, R, margin, shoulder_margin) if present[f] else None
         lines.append(Pf)
         fts.append(_features(Pf, R) if Pf is not None else None)
     floor = h / np.sqrt(12.0)
@@ -512,7 +587,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     zs = np.clip(np.searchsorted(edges, pos[strip, 2], side="right") - 1, 0, n_slabs - 1)
     grp = zs * nf + frame[strip]
     F = _deposit(pos[strip, 0], pos[strip, 1], w_all[strip], grp, n_slabs * nf, sgrid, kern)
-    F = _normalise(F, _coverage(sgrid, R - a, kern)[None]).reshape(n_slabs, nf, n, ncol)
+    F = F.reshape(n_slabs, nf, n, ncol)
     # the length of each slab where centres can lie (a from the end walls): the end slabs are not
     # diluted by the layer next to the wall that no centre reaches
     span = np.clip(np.minimum(edges[1:], L - a) - np.maximum(edges[:-1], a), 0.25 * np.diff(edges), None)
@@ -520,6 +595,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
         F = F / (h * h * span[:, None, None, None] * np.where(tot > 0, tot, 1.0)[None, :, None, None])
     else:
         F = F / (h * h * span[:, None, None, None])
+    F = _cap(_normalise(F, _coverage(sgrid, R - a, kern)[None, None]), F, bulk)
     cnt = np.bincount(grp, minlength=n_slabs * nf).reshape(n_slabs, nf) > 0
     j = ncol // 2  # the column centred on x_mid
     ymean, yper = np.full(n_slabs, np.nan), np.full((nf, n_slabs), np.nan)
@@ -541,7 +617,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     A = _deposit(pos[near, 2], pos[near, 1], w_all[near], np.zeros(near.sum(), np.int64), 1, zgrid, kern)[0]
     settings = {
         "cell_size_m": h, "kernel_radius_m": ka, "smoothing_m": smooth, "particle_diameter_m": d, "central_z_m": [z0, z1],
-        "central_fraction": central_fraction, "wall_margin_m": margin, "slab_width_m": float(L / n_slabs),
+        "central_fraction": central_fraction, "wall_margin_m": margin, "shoulder_margin_m": shoulder_margin, "slab_width_m": float(L / n_slabs),
         "n_slabs": n_slabs, "slabs_without_surface": int((~good).sum()), "points_in_drum": int(ind.sum()),
         "points_outside_drum": int((~ind).sum()), "n_profile_points": n_pts,
     }

@@ -146,6 +146,41 @@ def test_cloud_recovers_known_surface(known, frames, scene):
     assert abs(surf.repose_angle - np.degrees(np.arctan(u[1] / u[0]))) < 1.0
 
 
+def _wall_layer(known, rng, n_frames):
+    """A sparse layer carried up the rough shell above the bed, independent of the extraction: per
+    frame, centres touching the shell (r = R - d/2, jittered 0.05 d inwards) at solids fraction 0.3
+    of the first layer and a second, looser row out to 1.5 d from the shell (0.1), from the known
+    shoulder's polar angle to 75 deg further round (counter-clockwise, the way the shell moves)."""
+    th0 = np.arctan2(known["y_end"], known["x_end"])
+    span = np.radians(75.0)
+    vol = np.pi * D**3 / 6
+    out = []
+    for _ in range(n_frames):
+        parts = []
+        for phi, r_in, r_out in ((0.3, R - D / 2 - 0.05 * D, R - D / 2), (0.1, R - 1.5 * D, R - D / 2 - 0.05 * D)):
+            n = int(phi * span * (R - D / 2) * D * (L - D) / vol)  # phi of a layer 1 d thick
+            th = rng.uniform(th0, th0 + span, n)
+            r = np.sqrt(rng.uniform(r_in**2, r_out**2, n))
+            parts.append(np.c_[r * np.cos(th), r * np.sin(th), rng.uniform(D / 2, L - D / 2, n)])
+        out.append(np.vstack(parts))
+    return out
+
+
+def test_wall_layer_above_shoulder(known, frames, scene):
+    """A sparse layer of particles hugging the shell above the shoulder (DEM with a rough shell)
+    leaves the shoulder where the bed's surface meets the shell (to a fifth of a diameter), and the
+    shell correction keeps the solids fraction physical (below the bulk packing plus noise, not > 1)."""
+    layer = _wall_layer(known, np.random.default_rng(11), len(frames))
+    surf = jaxdrum.extract_free_surface(_data([np.vstack([P, W]) for P, W in zip(frames, layer)]), scene)
+    dist, err = _errors(known, surf)
+    print(f"wall layer ({len(layer[0])} particles a frame): profile max {dist.max() / D:.3f} d; "
+          + ", ".join(f"{k} {v / D:+.3f} d" for k, v in err.items()) + f"; field max {surf.field.max():.3f}")
+    for k in ("x_end", "y_end", "y_mid", "x_start", "y_start"):
+        assert abs(err[k]) < TOL, k
+    assert dist.max() < TOL
+    assert surf.field.max() < 0.8 and 0.55 < surf.bulk < 0.65  # the packing is 0.6, the layer sparser
+
+
 def test_mirror(known, frames, scene, tmp_path):
     """A drum turning clockwise (bed rising left) gives the same surface once mirrored, says so,
     and is refused without --clockwise."""
