@@ -56,7 +56,9 @@ right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
    centres can lie, a from the end walls) and the surface height is where the column
    at x_mid falls through half the bulk value (the crossing nearest y_mid), reported as the
    height above the drum bottom, y + R (Eq. [2]).
-6. **Uncertainty.** Every step is repeated on each frame (tracer: each time block) alone. sigma of
+6. **Uncertainty.** Every step is repeated on each frame (tracer: each time block) alone (a
+   frame's contour, too noisy for the graph test of step 3, is clipped to the x range where the
+   mean's graph part ends, with the same margins). sigma of
    a profile point is the standard error of the mean of its per-frame normal offsets,
    std / sqrt(n_frames), combined in quadrature with the grid's resolution floor h / sqrt(12)
    (frames are treated as independent: frames closer than a decorrelation time make this an
@@ -267,9 +269,12 @@ def _to_shell(p, u, R):
     return p + t * u
 
 
-def _surface_line(field, grid: _Grid, level: float, R: float, margin: float, shoulder_margin: float | None = None):
+def _surface_line(field, grid: _Grid, level: float, R: float, margin: float, shoulder_margin: float | None = None,
+                  x_range=None, info: dict | None = None):
     """The free surface as a polyline from toe to shoulder (m), ends on the shell; None if none.
-    ``shoulder_margin`` (m, at least ``margin``): the wall margin at the shoulder end."""
+    ``shoulder_margin`` (m, at least ``margin``): the wall margin at the shoulder end. ``x_range``:
+    (x_toe, x_shoulder) where the graph part of the mean field's run ends (a single frame's contour
+    is too noisy to find its own; its run is clipped there instead); ``info`` receives the range."""
     from skimage import measure
 
     best, best_len = None, 0.0
@@ -295,9 +300,18 @@ def _surface_line(field, grid: _Grid, level: float, R: float, margin: float, sho
     if best[0, 1] > best[-1, 1]:
         best = best[::-1]
     sx = 1.0 if best[-1, 0] >= best[0, 0] else -1.0  # x grows from toe to shoulder (-1: bed rising left)
-    best = _graph_part(best, sx, margin)
+    if x_range is None:
+        best = _graph_part(best, sx, margin)
+    else:
+        lo, hi = sorted(x_range)
+        ok = (best[:, 0] >= lo) & (best[:, 0] <= hi)
+        edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+        pieces = [best[a:b] for a, b in zip(edges[::2], edges[1::2]) if b - a >= 3]
+        best = max(pieces, key=lambda q: _arclength(q)[-1]) if pieces else None
     if best is None:
         return None
+    if info is not None:
+        info["x_range"] = (float(best[0, 0]), float(best[-1, 0]))
     if shoulder_margin is not None and shoulder_margin > margin:
         keep = np.flatnonzero(np.hypot(best[:, 0], best[:, 1]) < R - shoulder_margin)
         if len(keep) < 3:
@@ -548,7 +562,8 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     # layer touching it); they reach the field up to a kernel support beyond their centres, which
     # lie at least a from the shell: the shoulder end is cut that far from the shell
     shoulder_margin = max(margin, a + ka + 3.0 * smooth)
-    P = _surface_line(mean, grid, level, R, margin, shoulder_margin)
+    info = {}
+    P = _surface_line(mean, grid, level, R, margin, shoulder_margin, info=info)
     if P is None:
         raise InputError(f"{src}: no free surface: the {'occupancy' if tracer else 'solids fraction'} never crosses half its bulk value inside the drum")
     feats = _features(P, R)
@@ -562,7 +577,7 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     Q = _resample(P, n_pts)
     lines, fts = [], []
     for f in range(nf):
-        Pf = _surface_line(per[f], grid, level, R, margin, shoulder_margin) if present[f] else None
+        Pf = _surface_line(per[f], grid, level, R, margin, shoulder_margin, x_range=info["x_range"]) if present[f] else None
         lines.append(Pf)
         fts.append(_features(Pf, R) if Pf is not None else None)
     floor = h / np.sqrt(12.0)
