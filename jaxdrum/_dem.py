@@ -35,6 +35,7 @@ import dataclasses
 import gzip
 import json
 import math
+import os
 import re
 import subprocess
 import threading
@@ -206,7 +207,7 @@ def lammps_input(s: DemSetup, dump: str = DEM_DUMP) -> str:
     settle_r, avg_r = s.revolutions
     lines = [
         "# jaxdrum dem: rotating drum (DEM output, not a measurement)",
-        f"# scene: {s.source or '(none)'}",
+        f"# scene: {os.path.basename(s.source) if s.source else '(none)'}",
         f"# R = {R} m, L = {L} m, d = {d} m, rho_p = {s.density} kg/m^3, fill = {s.fill}, phi = {s.solids_fraction}",
         f"# omega = {s.omega!r} rad/s ({s.omega / math.sqrt(s.gravity / R):.4g} of critical), counter-clockwise seen from +z: bed rises at x > 0",
         f"# N = {s.n_particles}, dt = {s.time_step!r} s ({s.time_step / s.rayleigh_time:.4g} Rayleigh times), "

@@ -3,6 +3,7 @@ figures of each profile over the particle density, whole or not at all."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -134,6 +135,8 @@ def write_free_surface(surface: FreeSurface, out_dir: str | os.PathLike, figures
     surface.json and (optionally) azimuthal.png / axial.png into ``out_dir``, whole or not at all.
     Returns the paths written."""
     s = surface
+    if s.source and os.path.isabs(s.source):  # record the data file relative to the outputs: no machine paths
+        s = dataclasses.replace(s, source=os.path.relpath(s.source, os.path.abspath(out_dir)))
     prov = _provenance(s)
     with atomic_output_dir(out_dir) as tmp:
         _write_csv(tmp / "azimuthal_profile.csv", ["x", "y", "sigma"], (s.x, s.y, s.sigma),
