@@ -435,12 +435,12 @@ def extract_surfaces(dump: Path, scene, directory: Path, figures: bool = True) -
     ``extract_free_surface``, ``write_free_surface``) into ``directory``; returns a summary (m, degrees)."""
     from ._extract import extract_free_surface
     from ._particles import read_particle_data
-    from ._surface_output import write_free_surface
+    from ._surface_output import write_free_surface_files
 
     data = read_particle_data(dump, kind="lammps")
     surf = extract_free_surface(data, scene, origin=DEM_ORIGIN)
-    files = write_free_surface(surf, directory, figures=figures)
-    return {"files": sorted(Path(f).name for f in files), "y_mid_m": surf.y_mid, "y_end_m": surf.y_end,
+    files = write_free_surface_files(surf, directory, figures=figures)  # the caller stages `directory`
+    return {"files": files, "y_mid_m": surf.y_mid, "y_end_m": surf.y_end,
             "repose_angle_deg": surf.repose_angle, "fill": surf.fill, "n_frames": surf.n_frames}
 
 

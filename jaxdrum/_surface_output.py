@@ -134,22 +134,36 @@ def write_free_surface(surface: FreeSurface, out_dir: str | os.PathLike, figures
     """Write azimuthal_profile.csv (x,y,sigma), axial_profile.csv (z,y,sigma; not for a photo),
     surface.json and (optionally) azimuthal.png / axial.png into ``out_dir``, whole or not at all.
     Returns the paths written."""
-    s = surface
-    if s.source and os.path.isabs(s.source):  # record the data file relative to the outputs: no machine paths
-        s = dataclasses.replace(s, source=os.path.relpath(s.source, os.path.abspath(out_dir)))
-    prov = _provenance(s)
     with atomic_output_dir(out_dir) as tmp:
-        _write_csv(tmp / "azimuthal_profile.csv", ["x", "y", "sigma"], (s.x, s.y, s.sigma),
-                   ["azimuthal (cross-section) free surface from toe to shoulder; x horizontal, y up, origin on the drum axis, "
-                    "bed rising to the right; sigma normal to the curve", *prov,
-                    f"central part: {s.settings.get('central_z_m', 'n/a')} m of z" if "central_z_m" in s.settings else "photo through the end wall"])
-        if s.z is not None:
-            _write_csv(tmp / "axial_profile.csv", ["z", "y", "sigma"], (s.z, s.y_axial, s.sigma_axial),
-                       [f"axial free-surface profile: y = surface height above the drum bottom (y_axis + R) at x = x_mid = {s.x_mid!r} m, "
-                        f"z from the end wall (0 <= z <= L), slabs of {s.settings['slab_width_m']:.4g} m", *prov])
-        with open(tmp / "surface.json", "w") as fh:
-            json.dump(surface_dict(s), fh, indent=2)
-        if figures:
-            save_figures(surface_figures(s), tmp)
-        names = sorted(p.name for p in tmp.iterdir())
+        names = write_free_surface_files(surface, tmp, figures, relative_to=out_dir)
     return [Path(out_dir) / n for n in names]
+
+
+def write_free_surface_files(surface: FreeSurface, directory: str | os.PathLike, figures: bool = True,
+                             relative_to: str | os.PathLike | None = None) -> list[str]:
+    """The files of ``write_free_surface`` written straight into an existing ``directory`` (for a
+    caller that stages a larger output itself, as ``jaxdrum dem`` does); the data file is recorded
+    relative to ``relative_to`` (default: ``directory``). Returns the file names written."""
+    s = surface
+    tmp = Path(directory)
+    if s.source and os.path.isabs(s.source):  # record the data file relative to the outputs: no machine paths
+        s = dataclasses.replace(s, source=os.path.relpath(s.source, os.path.abspath(relative_to or directory)))
+    prov = _provenance(s)
+    _write_csv(tmp / "azimuthal_profile.csv", ["x", "y", "sigma"], (s.x, s.y, s.sigma),
+               ["azimuthal (cross-section) free surface from toe to shoulder; x horizontal, y up, origin on the drum axis, "
+                "bed rising to the right; sigma normal to the curve", *prov,
+                f"central part: {s.settings.get('central_z_m', 'n/a')} m of z" if "central_z_m" in s.settings else "photo through the end wall"])
+    names = ["azimuthal_profile.csv"]
+    if s.z is not None:
+        _write_csv(tmp / "axial_profile.csv", ["z", "y", "sigma"], (s.z, s.y_axial, s.sigma_axial),
+                   [f"axial free-surface profile: y = surface height above the drum bottom (y_axis + R) at x = x_mid = {s.x_mid!r} m, "
+                    f"z from the end wall (0 <= z <= L), slabs of {s.settings['slab_width_m']:.4g} m", *prov])
+        names.append("axial_profile.csv")
+    with open(tmp / "surface.json", "w") as fh:
+        json.dump(surface_dict(s), fh, indent=2)
+    names.append("surface.json")
+    if figures:
+        figs = surface_figures(s)
+        save_figures(figs, tmp)
+        names += list(figs)
+    return sorted(names)
