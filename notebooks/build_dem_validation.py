@@ -196,7 +196,9 @@ revolutions averaged: a test of the model against a granular flow, not against a
   any Zik surface with mu > 0: the fit runs mu to its bound 0 (the friction is then "not
   identifiable", because the loss no longer depends on it there), the residuals show the same
   pattern at both speeds (the model lies below the DEM surface at the toe and shoulder and above it
-  in the middle), and chi^2 / dof is 30 to 200. The Gauss-Newton standard errors of these fits are
+  in the middle: the DEM bed has a nearly flat foot at the toe, where grains leaving the flowing
+  layer pile up against the shell, and a steeper middle, which no Zik surface has), and chi^2 / dof
+  is 30 to 200. The Gauss-Newton standard errors of these fits are
   not meaningful. Likely causes, not separated by these data: the end walls of so short a drum
   hold the bed steeper (in a long drum they act only near the ends), and Zik's constant flowing
   layer (h0 = 1.3 d, theta0 = 40 deg in Eq. [4]) does not match a DEM layer that thickens with speed.
@@ -207,13 +209,16 @@ revolutions averaged: a test of the model against a granular flow, not against a
   millimetre from the fitted cross-sections; the DEM's three axial slabs give V_disp with a
   standard error of 1 to 2 mm, consistent with it and with zero. A longer drum (more slabs, more
   particles: a DEM run of hours on 2 cores) is what this comparison needs.
-* **fill 0.20 at 30 %**: see the residuals and warnings of its fit above; at this fill the rough
-  shell carries a sparse layer of grains above the bed, which the extraction must not take for the
-  shoulder.
+* **Fill matters as much as speed.** At fill 0.20 and 30 % of critical the model describes the
+  cross-section again (residuals of about a fifth of a diameter, no pattern, chi^2 / dof about 3),
+  with a smaller mu than at fill 0.35 and 10 %: at the same speed, fill 0.35 fails and fill 0.20
+  does not, so the failure is not a matter of speed alone. (At this fill the rough shell carries a
+  sparse layer of grains above the bed; the extraction cuts the surface where it stops being a
+  graph y(x), so that layer is not taken for the shoulder.)
 
-The negative result at 30-60 % is the finding: on this DEM drum, Zik's flux law with a constant
-layer depth does not reproduce the cross-section at cascading speeds, and eta fitted at one speed
-should not be carried to another."""),
+The negative result at 30-60 % and fill 0.35 is the finding: on this DEM drum, Zik's flux law with a
+constant layer depth does not reproduce the deeper bed's cross-section at cascading speeds, and an eta
+fitted at one speed should not be carried to another."""),
 ]
 
 nb = nbf.v4.new_notebook()
