@@ -162,3 +162,30 @@ def test_a_stale_number_fails(sim, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "_printed", lambda name, marker: text.replace(first, changed, 1), raising=True)
     with pytest.raises(AssertionError):
         test_sensitivity_table1_log_jacobian(sim)
+
+
+def test_dem_validation_fit_at_10_percent():
+    """dem_validation.ipynb: eta, mu, Lambda and the RMS residual of the cross-section fit at 10 % of
+    critical (the DEM case the model describes), refitted from the committed DEM surface."""
+    fitting = pytest.importorskip("fitting")
+    import json
+    import tomllib
+
+    text = _printed("dem_validation", "fits[name] = fitting.fit(calibration([name]))")
+    eta, mu = _find(text, rf"fill35_crit10: eta = {NUM} \+- {NUM} Pa s, mu = {NUM}")[0::2]
+    lam, rms_d = _find(text, rf"fill35_crit10\s+Lambda = {NUM} \+- {NUM}\s+RMS residual {NUM} mm = {NUM} d")[0::3]
+    dem = Path(fitting.__file__).resolve().parent / "data" / "dem"
+    scene = tomllib.loads((dem / "fill35_crit10.toml").read_text())
+    surf = json.loads((dem / "fill35_crit10" / "surface.json").read_text())
+    cal = fitting.parse_calibration({
+        "drum": scene["drum"], "material": {**scene["material"], "granular_viscosity": 0.01, "friction": 0.5},
+        "fit": {"parameters": ["granular_viscosity", "friction"]},
+        "experiment": [{"name": "fill35_crit10", "critical_speed_fraction": scene["operation"]["critical_speed_fraction"],
+                        "fill": surf["fill"]["value"], "azimuthal_profile": "fill35_crit10/azimuthal_profile.csv"}],
+    }, base_dir=dem)
+    f = fitting.fit(cal)
+    out = f.as_dict()["experiments"][0]
+    for printed, value in ((eta, f["eta"]), (mu, f["mu"]), (lam, f.Lambda[0])):  # printed to 4 significant digits
+        assert abs(printed - value) <= 5e-4 * abs(value), (printed, value)
+    rms = out["rms_residual_by_profile"]["azimuthal"]["particle_diameters"]
+    assert abs(rms_d - rms) <= 5e-4 + 1e-12, (rms_d, rms)  # printed to 3 decimals
