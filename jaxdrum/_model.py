@@ -111,8 +111,9 @@ def simulate(
 
     Returns:
         dict with ``Lambda`` (-), ``omega`` (rad/s), ``froude`` (-), ``status`` (int), the
-        requested groups: ``azimuthal`` {y_mid, x_mid, y_end, x_end, x_start, y_start (m), fill (-),
-        newton_steps, solver_tier (fallback tier that solved the case: 0, 1 or 2), solver_error (m,
+        requested groups: ``azimuthal`` {y_mid, x_mid, y_end, x_end, x_start, y_start (m), fill (-,
+        re-evaluated on the returned curve), fill_residual (-, fill minus the requested fill),
+        inflection_distance (m), newton_steps, solver_tier (fallback tier that solved the case: 0, 1 or 2), solver_error (m,
         the solve's error estimate)}, ``axial`` {V_disp, y_center (m)}, ``chou_lee`` {y_c (m), alpha_z (1/m)}, and if
         asked ``sensitivities`` {output: {input: d output / d input (SI)}} and ``elasticities``
         {output: {input: d ln output / d ln input (-)}}.
@@ -129,8 +130,8 @@ def simulate(
     if "azimuthal" in effects:
         result["azimuthal"] = {
             "y_mid": surf.y_mid, "x_mid": surf.x_mid, "y_end": surf.y_end, "x_end": surf.x_end,
-            "x_start": surf.x_start, "y_start": surf.y_start, "fill": surf.fill,
-            "newton_steps": surf.newton_steps, "solver_tier": surf.fallback, "solver_error": surf.error,
+            "x_start": surf.x_start, "y_start": surf.y_start, "fill": surf.fill, "fill_residual": surf.fill_residual,
+            "inflection_distance": surf.inflection_distance, "newton_steps": surf.newton_steps, "solver_tier": surf.fallback, "solver_error": surf.error,
         }
     for group in ("axial", "chou_lee"):
         if group in effects:

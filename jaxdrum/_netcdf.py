@@ -29,7 +29,7 @@ _ALIAS_UNITS = {"R": "m", "L": "m", "rho": "kg/m^3", "phi": "1", "d": "m", "h0":
                 "theta0": "degree", "eta": "Pa s", "mu": "1", "omega": "rad/s", "alpha": "1", "g": "m/s^2"}
 _OUTPUT_UNITS = {
     "Lambda": "1", "omega": "rad/s", "froude": "1",
-    "y_mid": "m", "x_mid": "m", "y_end": "m", "x_end": "m", "x_start": "m", "y_start": "m", "fill": "1",
+    "y_mid": "m", "x_mid": "m", "y_end": "m", "x_end": "m", "x_start": "m", "y_start": "m", "fill": "1", "fill_residual": "1", "inflection_distance": "m",
     "newton_steps": "1", "solver_tier": "1", "solver_error": "m", "V_disp": "m", "y_center": "m", "y_c": "m", "alpha_z": "1/m",
 }
 

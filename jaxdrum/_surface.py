@@ -101,12 +101,16 @@ STATUS_NOT_CONVERGED = 1
 STATUS_INVALID_INPUT = 2
 STATUS_NON_FINITE = 3
 STATUS_INACCURATE = 4
+STATUS_INTEGRATION_FAILED = 5
+STATUS_DERIVATIVE_NON_FINITE = 6
 STATUS_NAMES = {
     STATUS_OK: "ok",
     STATUS_NOT_CONVERGED: "not_converged",
     STATUS_INVALID_INPUT: "invalid_input",
     STATUS_NON_FINITE: "non_finite",
     STATUS_INACCURATE: "inaccurate",
+    STATUS_INTEGRATION_FAILED: "integration_failed",
+    STATUS_DERIVATIVE_NON_FINITE: "derivative_non_finite",
 }
 
 _MU_MAX = float(np.sqrt(3.0))
@@ -181,12 +185,18 @@ class AzimuthalSurface(eqx.Module):
         x_mid, y_mid: inflection point, the point of the surface closest to the axis.
         x_end, y_end: shoulder, where the surface leaves the shell (upper right).
         x_start, y_start: toe, where the surface enters the shell (lower left).
-        fill: fill fraction of the solved surface (dimensionless; equals the input to ~1e-14).
+        fill: fill fraction of the returned surface, re-evaluated by integrating the curve shot
+            from the returned ``inflection_distance`` (dimensionless).
+        fill_residual: ``fill`` minus the requested fill fraction (dimensionless): a measurement
+            of the returned curve, not the root find's extrapolation.
         inflection_distance: signed distance of the inflection point from the axis.
         branch_lengths: generalised lengths (sigma_A + lambda_B) of the two branches.
         newton_steps: Newton iterations taken, fallback included (int).
-        status: 0 ok, 1 not converged, 2 invalid input, 3 non-finite, 4 inaccurate (end-point
-            residual above ``tol`` even after the fallback) (int; see ``STATUS_NAMES``).
+        status: 0 ok, 1 not converged, 2 invalid input, 3 non-finite, 4 inaccurate (error
+            estimate above ``tol`` even after the fallback), 5 integration failed (diffrax did not
+            reach the end of a branch, e.g. cut off at ``max_steps``), 6 derivative non-finite
+            (the lane solved, but its Jacobian is not finite: only set where derivatives are
+            traced, its tangents are zero) (int; see ``STATUS_NAMES``).
         fallback: the tier that solved the lane (int): 0 the primary fixed-step solve, 1 the same
             scheme with three times the steps, 2 the adaptive implicit fallback.
         error: estimated error of the point coordinates (units of R; metres once scaled): the
@@ -201,6 +211,7 @@ class AzimuthalSurface(eqx.Module):
     x_start: jax.Array
     y_start: jax.Array
     fill: jax.Array
+    fill_residual: jax.Array
     inflection_distance: jax.Array
     branch_lengths: jax.Array
     newton_steps: jax.Array
@@ -212,7 +223,7 @@ class AzimuthalSurface(eqx.Module):
         """Lengths multiplied by R (m); dimensionless fields unchanged."""
         return AzimuthalSurface(
             self.x_mid * R, self.y_mid * R, self.x_end * R, self.y_end * R,
-            self.x_start * R, self.y_start * R, self.fill, self.inflection_distance * R,
+            self.x_start * R, self.y_start * R, self.fill, self.fill_residual, self.inflection_distance * R,
             self.branch_lengths * R, self.newton_steps, self.status, self.fallback, self.error * R,
         )
 
@@ -443,8 +454,20 @@ def _bounds(d0):
     return dict(lower=jnp.asarray(-bound, d0.dtype), upper=jnp.asarray(bound, d0.dtype))
 
 
-def _newton(p, d0, scheme: _Scheme, settings: SolverSettings, max_steps: int, atol=None):
-    """Newton on d; returns (d, G extrapolated to d, dG/dd, iterations, converged)."""
+def _at(d, p, scheme: _Scheme):
+    """The features of the curve shot from the returned d (one primal integration): what the lane
+    returns is what was integrated, so its fill residual is measured, not extrapolated."""
+    G, integrated = _features(d, p[0], p[1], scheme)
+    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
+    return G, integrated, finite
+
+
+def _newton(p, d0, scheme: _Scheme, settings: SolverSettings, max_steps: int, atol=None, final=True):
+    """Newton on d; returns (d, G, dG/dd, iterations, converged, integrated).
+
+    With ``final`` G is re-evaluated at the returned d (``_at``) and ``converged`` is judged on
+    that curve's fill residual; without it (the coarse first stage, of which only d and the slope
+    are used) G is the last iterate's, extrapolated to d."""
     atol = settings.newton_atol if atol is None else atol
     sol = optx.root_find(
         _residual_fn(scheme), optx.Newton(settings.newton_rtol, atol), d0, args=p,
@@ -452,10 +475,13 @@ def _newton(p, d0, scheme: _Scheme, settings: SolverSettings, max_steps: int, at
     )
     d = sol.value
     d_k, G_k, dG_k = sol.aux
-    G = G_k + dG_k * (d - d_k)  # second-order accurate: |d - d_k| < newton_atol
-    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
-    converged = (sol.result == optx.RESULTS.successful) & finite & (jnp.abs(G_k[_FILL] - p[2]) <= 2 * atol)
-    return d, G, dG_k, sol.stats["num_steps"], converged
+    if final:
+        G, integrated, finite = _at(d, p, scheme)
+    else:
+        G = G_k + dG_k * (d - d_k)
+        integrated, finite = jnp.array(True), jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
+    converged = (sol.result == optx.RESULTS.successful) & finite & integrated & (jnp.abs(G[_FILL] - p[2]) <= 2 * atol)
+    return d, G, dG_k, sol.stats["num_steps"], converged, integrated
 
 
 def _two_stage(p, d0, settings: SolverSettings):
@@ -464,11 +490,12 @@ def _two_stage(p, d0, settings: SolverSettings):
     accurate to the coarse discretisation error, so each chord step gains some five digits.
     Measured on 256 regular cases (n_steps = 9): two or three Newton steps with their
     forward-mode derivative (2.2x a primal solve each) become two cheap coarse Newton steps and
-    two primal solves. Returns (d, G, dG/dd, iterations, converged)."""
+    two primal solves; the returned curve is then integrated once more at the final d (``_at``).
+    Returns (d, G, dG/dd, iterations, converged, integrated)."""
     coarse = _coarse(settings)
     if coarse is None:
         return _newton(p, d0, _primary(settings), settings, settings.max_newton)
-    d_c, G_c, dG_c, n_c, conv_c = _newton(p, d0, coarse, settings, settings.max_newton, atol=3e-5)
+    d_c, G_c, dG_c, n_c, conv_c, _ = _newton(p, d0, coarse, settings, settings.max_newton, atol=3e-5, final=False)
     slope_chord = 2.0 * jnp.sqrt(jnp.maximum(1.0 - d0 * d0, 1e-12)) / jnp.pi  # dfill/dd of a straight chord
     use = conv_c & jnp.isfinite(dG_c[_FILL]) & (dG_c[_FILL] > 0)
     start = jnp.where(use, d_c, d0)
@@ -478,12 +505,10 @@ def _two_stage(p, d0, settings: SolverSettings):
         args=(p, slope), has_aux=True, max_steps=settings.max_newton, throw=False, options=_bounds(d0),
     )
     d = sol.value
-    d_k, G_k = sol.aux
     dG = jnp.where(use, dG_c, jnp.zeros_like(dG_c).at[_FILL].set(slope_chord))
-    G = G_k + dG * (d - d_k)
-    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
-    converged = (sol.result == optx.RESULTS.successful) & finite & (jnp.abs(G_k[_FILL] - p[2]) <= 2 * settings.newton_atol)
-    return d, G, dG, n_c + sol.stats["num_steps"], converged
+    G, integrated, finite = _at(d, p, _primary(settings))
+    converged = (sol.result == optx.RESULTS.successful) & finite & integrated & (jnp.abs(G[_FILL] - p[2]) <= 2 * settings.newton_atol)
+    return d, G, dG, n_c + sol.stats["num_steps"], converged, integrated
 
 
 def chord_distance(alpha):
@@ -510,6 +535,13 @@ def _safe(p):
     return jnp.where(_valid(p), p, jnp.array([1.0, 0.5, 0.5], p.dtype))
 
 
+def _fill_shift(p, G, dG):
+    """The error of the points (units of R) that the remaining fill residual implies: the shift of
+    d that would remove it (residual over dfill/dd) times the largest dpoint/dd."""
+    slope = jnp.where(dG[_FILL] == 0, 1.0, dG[_FILL])
+    return jnp.abs((G[_FILL] - p[2]) / slope) * jnp.max(jnp.abs(dG[:6]))
+
+
 def _error_estimate(d, p, G, dG, check: _Scheme | None):
     """Estimated error (units of R) of the six point coordinates of a fixed-step solve at d.
 
@@ -517,14 +549,17 @@ def _error_estimate(d, p, G, dG, check: _Scheme | None):
     the shell at a grazing angle, and errors in the area (hence in d) of thin beds; the difference
     from a solve with a quarter fewer steps, including the shift of d it implies (the fill
     discrepancy over dfill/dd), bounds both (conservatively: it is the error of the coarser solve).
+    The shift of d that the measured fill residual of the returned curve implies is added. A
+    check integration that diffrax did not finish gives an infinite estimate.
     """
-    res = jnp.max(jnp.abs(G[_SHELL]))
+    res = jnp.max(jnp.abs(G[_SHELL])) + _fill_shift(p, G, dG)
     if check is None:
         return res
-    Gc, _ = _features(d, p[0], p[1], check)
+    Gc, ok = _features(d, p[0], p[1], check)
     delta = Gc - G
     shift = delta[_FILL] / jnp.where(dG[_FILL] == 0, 1.0, dG[_FILL])
-    return jnp.maximum(res, jnp.max(jnp.abs(delta[:6] - dG[:6] * shift)))
+    err = jnp.maximum(res, jnp.max(jnp.abs(delta[:6] - dG[:6] * shift)) + _fill_shift(p, G, dG))
+    return jnp.where(ok, err, jnp.inf)
 
 
 def _gated(need, fn, init):
@@ -540,44 +575,48 @@ def _gated(need, fn, init):
 
 
 def _solve_primal(p, settings: SolverSettings):
-    """One lane: returns d, the features G and info = (Newton iterations, status, tier, error)."""
+    """One lane: returns d, the features G and info = (Newton iterations, status, tier, error,
+    fill residual)."""
     valid = _valid(p)
     p = _safe(p)
     d0 = chord_distance(p[2])
-    d, G, dG, n, conv = _two_stage(p, d0, settings)
+    d, G, dG, n, conv, integ = _two_stage(p, d0, settings)
     err = _error_estimate(d, p, G, dG, _check(settings, settings.n_steps))
     tier = jnp.zeros((), jnp.int32)
     if settings.fallback and settings.n_steps is not None:
         n3 = _refined(settings)
 
         def refine(state):  # tier 1: three times the steps, same explicit scheme
-            p, d0, d, G, n, conv, err, tier = state
+            p, d0, d, G, n, conv, integ, err, tier = state
             start = jnp.where(conv, d, d0)  # a diverged iterate is no guess
-            d2, G2, dG2, n2, conv2 = _newton(p, start, _fixed(settings, n3), settings, settings.max_newton)
+            d2, G2, dG2, n2, conv2, integ2 = _newton(p, start, _fixed(settings, n3), settings, settings.max_newton)
             err2 = _error_estimate(d2, p, G2, dG2, _check(settings, n3))
-            return p, d0, d2, G2, n + n2, conv2, err2, jnp.ones_like(tier)
+            return p, d0, d2, G2, n + n2, conv2, integ2, err2, jnp.ones_like(tier)
 
-        state = _gated(valid & ~(conv & (err <= settings.tol)), refine, (p, d0, d, G, n, conv, err, tier))
-        _, _, d, G, n, conv, err, tier = state
+        state = _gated(valid & ~(conv & (err <= settings.tol)), refine, (p, d0, d, G, n, conv, integ, err, tier))
+        _, _, d, G, n, conv, integ, err, tier = state
     if settings.fallback:
         def implicit(state):  # tier 2: adaptive L-stable implicit scheme (the stiff layer)
-            p, d0, d, G, n, conv, err, tier = state
+            p, d0, d, G, n, conv, integ, err, tier = state
             start = jnp.where(conv, d, d0)
-            d2, G2, _, n2, conv2 = _newton(p, start, _fallback(settings), settings, 3 * settings.max_newton)
-            return p, d0, d2, G2, n + n2, conv2, jnp.max(jnp.abs(G2[_SHELL])), jnp.full_like(tier, 2)
+            d2, G2, dG2, n2, conv2, integ2 = _newton(p, start, _fallback(settings), settings, 3 * settings.max_newton)
+            err2 = _error_estimate(d2, p, G2, dG2, None)
+            return p, d0, d2, G2, n + n2, conv2, integ2, err2, jnp.full_like(tier, 2)
 
-        state = _gated(valid & ~(conv & (err <= settings.tol)), implicit, (p, d0, d, G, n, conv, err, tier))
-        _, _, d, G, n, conv, err, tier = state
+        state = _gated(valid & ~(conv & (err <= settings.tol)), implicit, (p, d0, d, G, n, conv, integ, err, tier))
+        _, _, d, G, n, conv, integ, err, tier = state
     finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
     status = jnp.where(
         ~valid, STATUS_INVALID_INPUT,
-        jnp.where(~finite, STATUS_NON_FINITE,
-                  jnp.where(~conv, STATUS_NOT_CONVERGED,
-                            jnp.where(err <= settings.tol, STATUS_OK, STATUS_INACCURATE))),
+        jnp.where(~integ, STATUS_INTEGRATION_FAILED,
+                  jnp.where(~finite, STATUS_NON_FINITE,
+                            jnp.where(~conv, STATUS_NOT_CONVERGED,
+                                      jnp.where(err <= settings.tol, STATUS_OK, STATUS_INACCURATE)))),
     )
     G = jnp.where(valid, G, jnp.full_like(G, jnp.nan))
     d = jnp.where(valid, d, jnp.nan)
-    info = jnp.stack([n.astype(p.dtype), status.astype(p.dtype), tier.astype(p.dtype), jnp.where(valid, err, jnp.nan)])
+    info = jnp.stack([n.astype(p.dtype), status.astype(p.dtype), tier.astype(p.dtype), jnp.where(valid, err, jnp.nan),
+                      G[_FILL] - p[2]])
     return d, G, info
 
 
@@ -637,10 +676,15 @@ def _solver_for(settings: SolverSettings):
         ok = info[1] == STATUS_OK
         safe_p = _safe(p)
         J = _jacobian(jnp.where(ok, d, 0.0), safe_p, settings, jnp.round(info[2]).astype(jnp.int32))
-        J = jnp.where(ok & jnp.all(jnp.isfinite(J)), J, 0.0)
+        # an ok lane whose Jacobian is not finite (or whose dfill/dd vanishes) has no derivative:
+        # its status says so (derivative_non_finite) and its tangent is zero, so that a loss
+        # summed over lanes stays finite while a fit sees the lane failed
+        usable = ok & jnp.all(jnp.isfinite(J)) & (J[_FILL, 0] != 0)
+        J = jnp.where(usable, J, 0.0)
+        info = info.at[1].set(jnp.where(ok & ~usable, float(STATUS_DERIVATIVE_NON_FINITE), info[1]))
         G_d, G_p = J[:, 0], jnp.concatenate([J[:, 1:], jnp.zeros((J.shape[0], 1), J.dtype)], axis=1)
         F_p = G_p[_FILL] - jnp.array([0.0, 0.0, 1.0], p.dtype)  # F = fill - alpha
-        F_d = jnp.where(ok, G_d[_FILL], 1.0)
+        F_d = jnp.where(usable, G_d[_FILL], 1.0)
         dd_dp = -F_p / F_d  # implicit function theorem
         dG_dp = G_d[:, None] * dd_dp[None, :] + G_p
         return (d, G, info), (dd_dp @ dp, dG_dp @ dp, jnp.zeros_like(info))
@@ -670,7 +714,7 @@ def solve_surface(Lambda, mu, fill, settings: SolverSettings = SolverSettings())
     stop = jax.lax.stop_gradient
     return AzimuthalSurface(
         x_mid=G[0], y_mid=G[1], x_end=G[2], y_end=G[3], x_start=G[4], y_start=G[5], fill=G[_FILL],
-        inflection_distance=d, branch_lengths=G[_LEN],
+        fill_residual=stop(info[4]), inflection_distance=d, branch_lengths=G[_LEN],
         newton_steps=stop(info[0]).astype(jnp.int32), status=stop(info[1]).astype(jnp.int32),
         fallback=stop(info[2]).astype(jnp.int32), error=stop(info[3]),
     )

@@ -303,6 +303,14 @@ def _shoot(Lam, mu, d, rtol, atol, stiff):
     )
 
 
+def reference_fill_at(Lambda, mu, d, rtol=1e-12):
+    """Fill fraction of the bed under the curve whose inflection point is at signed distance d
+    (units of R) from the axis: the area the reference integrates for it, over pi. Lets a test
+    measure the fill of a curve another solver returned, independently of that solver."""
+    Lambda, mu, d = float(Lambda), float(mu), float(d)
+    return _shoot(Lambda, mu, d, rtol, rtol, Lambda < STIFF_LAMBDA)["fill"]
+
+
 def reference_surface(Lambda, mu, alpha, rtol=1e-12, atol=None, stiff=None):
     """Free surface of the bed for given Lambda, friction mu and fill fraction.
 

@@ -38,7 +38,7 @@ def test_table1_numbers(table1_result):
     assert az["y_end"] * 100 == pytest.approx(16.72, abs=5e-3)
     assert abs(az["y_mid"] * 100 - -1.92) < 0.02  # paper's value, 0.6 % off
     assert abs(az["y_end"] * 100 - 16.34) / 16.34 < 0.025  # paper's value, 2.3 % off
-    assert abs(az["fill"] - 0.4) < 1e-12
+    assert abs(az["fill_residual"]) < 1e-12 and az["fill_residual"] == az["fill"] - 0.4  # measured on the returned curve
     assert table1_result["status"] == 0
     # V_disp = (y_end - y_mid) L / (8 pi R), A = 2 pi R L
     L = 2 * R_TABLE1

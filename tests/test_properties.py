@@ -109,6 +109,7 @@ def test_point_mirror_symmetry(simulate, drum):
     assert b["y_start"] == pytest.approx(-a["y_end"], abs=tol)
     assert b["x_start"] == pytest.approx(-a["x_end"], abs=tol)
     assert b["fill"] == pytest.approx(1.0 - a["fill"], abs=1e-12)
+    assert abs(a["fill_residual"]) < 1e-12 and abs(b["fill_residual"]) < 1e-12  # of the returned curves
 
 
 @PROPERTY_SETTINGS

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jaxdrum
-from reference import reference_features, reference_surface
+from reference import reference_features, reference_fill_at, reference_surface
 
 R, L = 0.238, 0.476
 SPEEDS = (0.01, 0.2, 0.4, 0.6, 0.85)  # fraction of critical
@@ -54,6 +54,12 @@ def test_V_disp_agrees_to_1e8_R(grid, reference):
     assert err.max() < 1e-8, f"worst {err.max():.2e} R"
 
 
-def test_fill_constraint_residual(grid):
+def test_fill_constraint_residual(grid, reference):
+    """The fill residual the solver measures on its returned curve is below 1e-12; the SciPy
+    reference's area of a curve shot from jaxdrum's inflection distance agrees with it."""
     fills = np.array([c[1] for c in CASES])
-    assert np.abs(grid["azimuthal"]["fill"] - fills).max() < 1e-12
+    az = grid["azimuthal"]
+    assert np.abs(az["fill_residual"]).max() < 1e-12
+    np.testing.assert_array_equal(az["fill_residual"], az["fill"] - fills)
+    ref = np.array([reference_fill_at(lam, c[2], d / R) for lam, c, d in zip(grid["Lambda"], CASES, az["inflection_distance"])])
+    assert np.abs(ref - fills).max() < 1e-10  # the discretisation error of the returned curve

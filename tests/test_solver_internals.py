@@ -54,7 +54,7 @@ def test_all_valid_lanes_ok_and_accurate(result, reference):
     for i, ref in enumerate(reference):
         for k in POINTS:
             assert abs(float(getattr(result, k)[i]) - ref[k]) < 1e-8, (CASES[i], k)
-        assert abs(float(result.fill[i]) - CASES[i][2]) < 1e-12
+        assert abs(float(result.fill_residual[i])) < 1e-12
 
 
 def test_error_estimate_bounds_the_error(result, reference):
@@ -83,7 +83,10 @@ def test_fill_residual_reevaluated(result):
         scheme = [S._primary(DEFAULT), S._fixed(DEFAULT, S._refined(DEFAULT)), S._fallback(DEFAULT)][tier]
         G, ok = S._features(jnp.asarray(result.inflection_distance[i]), jnp.asarray(CASES[i][0]), jnp.asarray(CASES[i][1]), scheme)
         assert bool(ok)
-        assert abs(float(G[S._FILL]) - CASES[i][2]) < 1e-10, CASES[i]
+        # the reported fill is that of the returned curve (not extrapolated), and so is the residual
+        assert abs(float(G[S._FILL]) - float(result.fill[i])) <= 1e-15, CASES[i]
+        assert float(result.fill_residual[i]) == float(result.fill[i]) - CASES[i][2]
+        assert abs(float(result.fill_residual[i])) < 1e-12, CASES[i]
 
 
 def test_invalid_lane_reported_not_poisoning(result, batched):
@@ -100,7 +103,7 @@ def test_two_stage_matches_newton():
     p = jnp.array([0.5, 0.3, 0.3])
     d0 = S.chord_distance(p[2])
     d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S._primary(DEFAULT), DEFAULT, 20, atol=1e-12))(p, d0)
-    d2, G2, dG2, n2, ok2 = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT))(p, d0)
+    d2, G2, dG2, n2, ok2, _ = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT))(p, d0)
     assert bool(ok2)
     assert abs(float(d1 - d2)) < 1e-12
     np.testing.assert_allclose(np.asarray(G2[:7]), np.asarray(G1[:7]), atol=1e-12)

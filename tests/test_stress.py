@@ -6,7 +6,8 @@ The grid spans Lambda from 1e-5 (a nearly vertical middle) to 1e4 (flat), speeds
 0 to 1.732 (5e-5 below sqrt(3)), R from 1 mm to 10 m and L/R from 0.1 to 20. Each case is built
 from physical inputs (Table I material; R, L, speed and eta chosen to hit the target Lambda), and
 the whole grid is ONE vmapped compiled batch of fixed shape (plus two invalid lanes), evaluated
-once per module. Every case is held to: status ok, finite outputs, fill residual < 1e-10,
+once per module. Every case is held to: status ok, finite outputs, fill residual of the returned curve
+(re-integrated here) < 1e-11,
 agreement with the independent SciPy reference (tests/reference.py) to 1e-8 R, and forward-mode
 sensitivities that agree with finite differences.
 
@@ -255,10 +256,35 @@ def test_outputs_finite(solved, i):
     assert not bad, f"{len(bad)} non-finite outputs"
 
 
+@pytest.fixture(scope="module")
+def refilled(solved):
+    """The fill of each returned curve, integrated again here from its reported inflection
+    distance with the scheme of the tier that solved it (one vmapped call per tier): what the
+    solver reports as ``fill`` must be this measurement, not the root find's extrapolation."""
+    from jaxdrum import _surface as S
+
+    az = solved["azimuthal"]
+    d = az["inflection_distance"][:N_GRID] / np.array([c["R"] for c in CASES])
+    lam, mu = solved["Lambda"][:N_GRID], np.array([c["mu"] for c in CASES])
+    tier = az["solver_tier"][:N_GRID]
+    out = np.full(N_GRID, np.nan)
+    for t, scheme in enumerate(S._tier_schemes(SETTINGS)):
+        lanes = np.nonzero(tier == t)[0]
+        if lanes.size:
+            fill = jax.jit(jax.vmap(lambda d, L, m: S._features(d, L, m, scheme)[0][S._FILL]))
+            out[lanes] = np.asarray(fill(jnp.asarray(d[lanes]), jnp.asarray(lam[lanes]), jnp.asarray(mu[lanes])))
+    return out
+
+
 @pytest.mark.parametrize("i", _params("fill"))
-def test_fill_residual(solved, i):
-    residual = abs(solved["azimuthal"]["fill"][i] - CASES[i]["fill"])
-    assert residual < 1e-10, f"fill residual {residual:.2e}"
+def test_fill_residual(solved, refilled, i):
+    """The reported fill is the re-integrated fill of the returned curve, fill_residual is it minus
+    the target, and it is below 1e-11 (measured: 2.5e-12 at L0.1-mu0-a0.001, the thinnest bed)."""
+    az = solved["azimuthal"]
+    # (bit-identical for fixed steps; the adaptive tier in another program moves the last bits)
+    assert abs(az["fill"][i] - refilled[i]) <= 1e-14, f"reported fill {az['fill'][i]!r}, returned curve's {refilled[i]!r}"
+    assert az["fill_residual"][i] == az["fill"][i] - CASES[i]["fill"]
+    assert abs(az["fill_residual"][i]) < 1e-11, f"fill residual {az['fill_residual'][i]:.2e}"
 
 
 @pytest.mark.parametrize("i", _params("reference"))
@@ -287,15 +313,15 @@ def test_gradients_match_finite_differences(solved, benign, finite_differences, 
             assert err <= 1e-7 * R + 1e-6 * abs(ad), f"d {o} / d {name}: AD {ad:.10g}, FD {fd[j, i]:.10g} (scaled, m)"
 
 
-def test_worst_case_over_the_handled_grid(solved, reference):
+def test_worst_case_over_the_handled_grid(solved, reference, refilled):
     """The numbers the issue's closing note asks for (printed with -s), over the cases not in KNOWN_HARD."""
     ok = [i for i, cid in enumerate(IDS) if "reference" not in KNOWN_HARD.get(cid, {})]
     err = [max(abs(solved["azimuthal"][k][i] - reference[i][k]) / CASES[i]["R"] for k in FEATURES) for i in ok]
     fill_ok = [i for i, cid in enumerate(IDS) if "fill" not in KNOWN_HARD.get(cid, {})]
-    res = [abs(solved["azimuthal"]["fill"][i] - CASES[i]["fill"]) for i in fill_ok]
+    res = [abs(refilled[i] - CASES[i]["fill"]) for i in fill_ok]  # measured on the returned curves
     print(f"\nstress grid: {N_GRID} cases, {len(KNOWN_HARD)} known hard; over the rest: worst error vs reference "
           f"{max(err):.2e} R ({IDS[ok[int(np.argmax(err))]]}), worst fill residual {max(res):.2e}")
-    assert max(err) < 1e-8 and max(res) < 1e-10
+    assert max(err) < 1e-8 and max(res) < 1e-11
 
 
 # --------------------------------------------------------------------------- bad lanes
