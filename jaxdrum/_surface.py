@@ -36,8 +36,11 @@ to |step| < 3e-5, its derivative coming with the residual from one forward-mode 
 custom_jvp makes ``jax.linearize`` reuse it instead of re-running the ODE solve), then the chord
 method on the full scheme with that coarse slope (accurate to the coarse discretisation error,
 so each step gains about five digits). It stops once the step in ``d`` is below ``newton_atol``
-(1e-7) and extrapolates the features to the final ``d`` with the slope in hand, leaving errors of
-order 1e-7 times the slope error. The error of a lane is estimated by re-evaluating its features
+(1e-7), and the curve shot from the final ``d`` is integrated once more: the returned features,
+``fill`` and ``fill_residual`` (fill minus the target) are those of that curve, measured, not
+extrapolated along the last step (on Table I the two differ by ~1e-15 R, the extra integration
+costs about a quarter of the solve). A branch that diffrax does not finish (an adaptive segment
+cut off at ``max_steps``) makes its lane ``integration_failed``, whatever its residuals. The error of a lane is estimated by re-evaluating its features
 at the final ``d`` with a quarter fewer steps (including the shift of ``d`` the fill
 discrepancy implies): that is the error of the coarser solve, so it bounds the returned one
 (by (n / m)^5 ~ 4 for the default Tsit5 at n = 24, m = 18). The end-point
@@ -132,7 +135,8 @@ class SolverSettings(eqx.Module):
         tol: largest accepted error estimate (units of R, see ``AzimuthalSurface.error``); a lane
             above it is re-solved by the fallback, and a fallback lane above it is ``inaccurate``.
         newton_rtol, newton_atol: optimistix Newton tolerances on ``d`` and on the fill residual;
-            with newton_atol = 1e-7 the remaining fill residual is below ~1e-13.
+            with newton_atol = 1e-7 the measured fill residual of the returned curve is below
+            ~1e-11 (2.5e-12 worst over the stress grid).
         max_newton: iteration cap of each root-find stage; the implicit tier gets ``3 * max_newton``.
         fallback: re-solve lanes whose error estimate exceeds ``tol`` (or that did not converge):
             tier 1 with three times the steps, tier 2 with the adaptive implicit scheme.

@@ -213,3 +213,18 @@ def test_compiled_programs_hold_no_host_callback():
     for name, lowered in programs.items():
         assert "python_cpu_callback" not in lowered.as_text(), name
     assert eqx_errors.EQX_ON_ERROR == "raise"  # restored after tracing
+
+
+def test_branch_cut_off_at_max_steps_is_not_ok():
+    """diffrax's success flag is kept: with adaptive steps capped at 3 per segment no branch can
+    reach the shell at rtol 1e-10 (the primary adaptive solve and the adaptive tier 2 alike), so
+    every lane must say integration_failed, however small its end-point residual happens to be."""
+    st = SolverSettings(n_steps=None, max_steps=3)
+    lanes = REGULAR + HARD[:2]
+    s = jax.device_get(jax.jit(jax.vmap(lambda L, m, a: solve_surface(L, m, a, st)))(*_batch(lanes)))
+    names = [S.STATUS_NAMES[int(c)] for c in s.status]
+    assert names == ["integration_failed"] * len(lanes), names
+    # and diffrax's flag itself, on one shot: cut off vs finished
+    args = (jnp.asarray(-0.158), jnp.asarray(0.19315), jnp.asarray(0.4))
+    assert not bool(jax.jit(lambda *a: S._features(*a, S._fallback(st))[1])(*args))
+    assert bool(jax.jit(lambda *a: S._features(*a, S._fallback(DEFAULT))[1])(*args))
