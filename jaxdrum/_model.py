@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from ._axial import V_disp, axial_profile, fit_chou_lee
 from ._params import Inputs, Lambda, canonical_input, froude
-from ._surface import AzimuthalSurface, SolverSettings, solve_surface
+from ._surface import STATUS_OK, AzimuthalSurface, SolverSettings, solve_surface
 from ._validate import inputs_in_range
 
 EFFECTS = ("azimuthal", "axial", "chou_lee")
@@ -137,7 +137,10 @@ def simulate(
         if group in effects:
             result[group] = out[group]
     if sensitivities:
-        result.update(_sensitivities(inputs, effects, tuple(sensitivities), settings, n_z))
+        sens, status = _sensitivities(inputs, effects, tuple(sensitivities), settings, n_z)
+        # a lane that solved but whose derivatives are not finite says so (derivative_non_finite)
+        result["status"] = jnp.where(surf.status == STATUS_OK, status, surf.status)
+        result.update(sens)
     return result
 
 
@@ -149,14 +152,17 @@ def _sensitivities(inputs, effects, names, settings, n_z) -> dict:
     def f(values):
         x = inputs.replace(**dict(zip(fields, values)))
         out = _forward(x, effects, settings, n_z)
-        return jnp.stack([_scalar(out, o) for o in outputs])
+        values = jnp.stack([_scalar(out, o) for o in outputs])
+        return values, (values, out["azimuthal"].status)
 
     x0 = tuple(jnp.asarray(getattr(inputs, f), jnp.float64) for f in fields)
-    y0 = f(x0)
-    jac = jax.jacfwd(f)(x0)  # tuple over inputs of (n_outputs,)
+    # the status traced with the derivatives: derivative_non_finite where an ok lane's Jacobian is not
+    jac, (y0, status) = jax.jacfwd(f, has_aux=True)(x0)  # jac: tuple over inputs of (n_outputs,)
+    usable = status == STATUS_OK  # a lane without derivatives gets NaN, not the solver's zero tangent
+    jac = tuple(jnp.where(usable, j, jnp.nan) for j in jac)
     sens = {o: {n: jac[j][i] for j, n in enumerate(names)} for i, o in enumerate(outputs)}
     elas = {o: {n: jac[j][i] * x0[j] / y0[i] for j, n in enumerate(names)} for i, o in enumerate(outputs)}
-    return {"sensitivities": sens, "elasticities": elas}
+    return {"sensitivities": sens, "elasticities": elas}, status
 
 
 @functools.lru_cache(maxsize=None)

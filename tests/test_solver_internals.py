@@ -228,3 +228,45 @@ def test_branch_cut_off_at_max_steps_is_not_ok():
     args = (jnp.asarray(-0.158), jnp.asarray(0.19315), jnp.asarray(0.4))
     assert not bool(jax.jit(lambda *a: S._features(*a, S._fallback(st))[1])(*args))
     assert bool(jax.jit(lambda *a: S._features(*a, S._fallback(DEFAULT))[1])(*args))
+
+
+@pytest.fixture
+def poisoned_jacobian(monkeypatch):
+    """The solver with the Jacobian of every lane with mu > 0.5 replaced by NaN (an injected
+    failure of the derivative of a lane that solves); the solver cache is cleared around it."""
+    real = S._jacobian
+
+    def poisoned(d, p, settings, tier):
+        J = real(d, p, settings, tier)
+        return jnp.where(p[1] > 0.5, jnp.nan, J)
+
+    monkeypatch.setattr(S, "_jacobian", poisoned)
+    S._solver_for.cache_clear()
+    jaxdrum.compiled_simulator.cache_clear()
+    yield
+    S._solver_for.cache_clear()
+    jaxdrum.compiled_simulator.cache_clear()
+
+
+def test_ok_lane_with_non_finite_jacobian_says_so(poisoned_jacobian):
+    """A lane that solves (status ok) but whose Jacobian is not finite reports
+    derivative_non_finite wherever derivatives are traced (grad / vjp, as fits use them, and
+    simulate's sensitivities, which are NaN for it), instead of a silent zero derivative."""
+    st = SolverSettings(fallback=False)  # the primary tier only: a short compile
+    L, m, a = jnp.array([0.3, 0.3]), jnp.array([0.4, 0.6]), jnp.array([0.4, 0.4])
+    f = jax.vmap(lambda L, m, a: solve_surface(L, m, a, st))
+    primal = jax.device_get(jax.jit(f)(L, m, a))
+    assert [S.STATUS_NAMES[int(c)] for c in primal.status] == ["ok", "ok"]  # nothing traced: no derivative asked
+    def y_end(L):
+        s = f(L, m, a)
+        return s.y_end, s.status
+
+    status, grad = jax.jit(lambda L: (lambda y, pull, st: (st, pull(jnp.ones_like(y))[0]))(*jax.vjp(y_end, L, has_aux=True)))(L)
+    assert float(grad[0]) != 0.0 and float(grad[1]) == 0.0  # finite loss, the failed lane flagged
+    assert [S.STATUS_NAMES[int(c)] for c in status] == ["ok", "derivative_non_finite"]
+    x = jaxdrum.Inputs(friction=jnp.array([0.4, 0.6]), fill=jnp.array([0.4, 0.4])).as_arrays()
+    x = jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), (2,)), x)
+    out = jax.device_get(jaxdrum.compiled_simulator(("azimuthal",), ("eta",), st, 101, True)(x))
+    assert [S.STATUS_NAMES[int(c)] for c in out["status"]] == ["ok", "derivative_non_finite"]
+    sens = out["sensitivities"]["y_end"]["eta"]
+    assert np.isfinite(sens[0]) and sens[0] != 0 and np.isnan(sens[1])
