@@ -44,7 +44,10 @@ INPUT_KEYS: dict[str, dict[str, str]] = {
     "operation": {"critical_speed_fraction": "critical_speed_fraction", "speed": "speed", "fill": "fill"},
     "environment": {"gravity": "gravity"},
 }
-SIMULATE_KEYS = ("effects", "sensitivities", "accuracy", "solver", "n_steps", "rtol", "axial_points", "chunk_size")
+SIMULATE_KEYS = ("effects", "sensitivities", "accuracy", "solver", "n_steps", "rtol", "settings", "axial_points", "chunk_size")
+#: keys of ``[simulate.settings]``: every field of ``SolverSettings`` (results.json writes them all,
+#: so that a run's resolved scene reruns with exactly its settings)
+SETTINGS_KEYS = tuple(f.name for f in dataclasses.fields(SolverSettings))
 SWEEPABLE = tuple(f"{t}.{k}" for t, keys in INPUT_KEYS.items() for k in keys)
 DEFAULT_CRITICAL_FRACTION = 0.6
 SPEED_KEYS = ("operation.speed", "operation.critical_speed_fraction")
@@ -254,12 +257,44 @@ def _parse_simulate(table: Mapping) -> dict:
                 'give n_steps = "adaptive" or leave rtol out'
             )
         changes.update(rtol=r, atol=r * 1e-2, n_steps=None)
-    out["settings"] = dataclasses.replace(settings, **changes) if changes else settings
+    settings = dataclasses.replace(settings, **changes) if changes else settings
+    if "settings" in table:
+        settings = _parse_settings(table["settings"], settings)
+    out["settings"] = settings
     if "axial_points" in table:
         out["axial_points"] = _integer("simulate.axial_points", table["axial_points"], 3, 100000)
     if "chunk_size" in table:
         out["chunk_size"] = _integer("simulate.chunk_size", table["chunk_size"], 1, 1 << 20)
     return out
+
+
+def _parse_settings(table, base: SolverSettings) -> SolverSettings:
+    """``[simulate.settings]``: any fields of ``SolverSettings``, applied over the preset and the
+    solver / n_steps / rtol keys (results.json writes every field here)."""
+    if not isinstance(table, dict):
+        raise InputError(f"simulate.settings = {show(table)}: must be a table of SolverSettings fields")
+    changes: dict[str, Any] = {}
+    for key, value in table.items():
+        label = f"simulate.settings.{key}"
+        if key not in SETTINGS_KEYS:
+            raise _unknown_key("simulate.settings", key, SETTINGS_KEYS)
+        default = getattr(SolverSettings(), key)
+        if key in ("solver", "fallback_solver"):
+            changes[key] = _choice(label, value, tuple(_SOLVERS))
+        elif key == "n_steps":
+            changes[key] = None if value == "adaptive" else _integer(label, value, 2, 100000, ' or "adaptive"')
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise InputError(f"{label} = {show(value)}: must be true or false")
+            changes[key] = value
+        elif isinstance(default, int):
+            changes[key] = _integer(label, value, 1, 1 << 20)
+        else:
+            changes[key] = number(label, value)
+    try:
+        return dataclasses.replace(base, **changes)
+    except ValueError as err:
+        raise InputError(f"simulate.settings: {err}") from None
 
 
 # ---------------------------------------------------------------------- [sweep]
@@ -377,12 +412,31 @@ def read_toml(path: str | os.PathLike, what: str = "scene") -> dict:
         raise InputError(f"{p}: invalid TOML: {err}") from None
 
 
+def read_json_scene(path: str | os.PathLike) -> dict:
+    """The scene of a JSON file: a run's results.json (its resolved ``scene``) or a scene written
+    as JSON; ``InputError`` with one line naming the file for anything else."""
+    import json
+
+    p = Path(path)
+    try:
+        data = json.loads(p.read_bytes().decode("utf-8"))
+    except OSError as err:
+        raise InputError(f"{p}: cannot read scene file ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
+    except json.JSONDecodeError as err:
+        raise InputError(f"{p}: invalid JSON: {err}") from None
+    if isinstance(data, dict) and "scene" in data and "n_cases" in data:
+        data = data["scene"]  # a results.json: rerun its resolved scene
+    return data
+
+
 def load_scene(path: str | os.PathLike | None = None, *, extra_tables: tuple[str, ...] = ()) -> Scene:
     """Read and validate a scene TOML file; ``None`` gives Table I. Raises ``InputError``
     (prefixed with the file name) for an unreadable file, invalid TOML or any bad value."""
     if path is None:
         return parse_scene({}, extra_tables=extra_tables)
-    data = read_toml(path)
+    data = read_json_scene(path) if Path(path).suffix == ".json" else read_toml(path)
     try:
         return parse_scene(data, source=str(path), extra_tables=extra_tables)
     except InputError as err:
@@ -396,13 +450,17 @@ def resolved_scene(scene: Scene) -> dict:
         t, k = key.split(".")
         out.setdefault(t, {})[k] = v
     s = scene.settings
-    out["simulate"] = {
-        "effects": list(scene.effects), "sensitivities": list(scene.sensitivities),
-        "solver": s.solver, "n_steps": "adaptive" if s.n_steps is None else s.n_steps,
-        "axial_points": scene.axial_points, "chunk_size": scene.chunk_size,
-    }
-    if s.n_steps is None:
-        out["simulate"]["rtol"] = s.rtol
+    out["simulate"] = {"effects": list(scene.effects)}
+    if scene.sensitivities:  # (an empty list is not a valid scene value: none is the default)
+        out["simulate"]["sensitivities"] = list(scene.sensitivities)
+    preset = [name for name, p in ACCURACY.items() if p == s]
+    if preset:
+        out["simulate"]["accuracy"] = preset[0]
+    # every solver setting (the preset's and any changed), so that the scene reruns exactly
+    fields = {k: getattr(s, k) for k in SETTINGS_KEYS}
+    fields["n_steps"] = "adaptive" if s.n_steps is None else s.n_steps
+    out["simulate"].update(solver=s.solver, n_steps=fields["n_steps"], settings=fields,
+                           axial_points=scene.axial_points, chunk_size=scene.chunk_size)
     if scene.sweep:
         out["sweep"] = {"mode": scene.sweep_mode, **scene.sweep}
     return out

@@ -77,3 +77,40 @@ def test_accuracy_flag_overrides_the_scene(tmp_path, table1_out):
     # "fast" is accurate to ~1e-6 R (benchmarks/results/work_precision.md); R = 0.238 m
     assert res["azimuthal"]["y_end"] == pytest.approx(default["azimuthal"]["y_end"], abs=1e-6 * 0.238)
     assert not list(out.glob("*.png"))
+
+
+def _changed(settings):
+    import dataclasses
+
+    return dataclasses.replace(settings, max_newton=9, ell=0.5, fallback=False, max_steps=1000, newton_atol=2e-7)
+
+
+@pytest.mark.parametrize("preset", ["fast", "default", "high"])
+def test_resolved_scene_round_trips_every_setting(preset):
+    """results.json's resolved scene, read back (as JSON), gives the very same scene: every
+    SolverSettings field (tol, fallback, fallback_rtol, ...), the preset, and the rest; also
+    with settings changed away from the preset (no solve: a rerun with equal settings runs the
+    same compiled program)."""
+    import dataclasses
+
+    from jaxdrum._scene import ACCURACY, load_scene, parse_scene, resolved_scene
+
+    for settings in (ACCURACY[preset], _changed(ACCURACY[preset]), dataclasses.replace(ACCURACY[preset], n_steps=None, rtol=1e-9)):
+        scene = dataclasses.replace(load_scene(None), settings=settings, effects=("azimuthal", "axial"), axial_points=51)
+        text = json.dumps(resolved_scene(scene))
+        again = parse_scene(json.loads(text))
+        assert again.settings == scene.settings, (preset, settings)
+        assert dataclasses.replace(again, source=None) == dataclasses.replace(scene, source=None)
+        assert json.dumps(resolved_scene(again)) == text
+    assert resolved_scene(dataclasses.replace(load_scene(None), settings=ACCURACY[preset]))["simulate"]["accuracy"] == preset
+
+
+def test_rerun_of_results_json_is_bit_identical(tmp_path):
+    """``jaxdrum run OUT/results.json`` reruns the resolved scene of a run made with --accuracy and
+    writes identical results (a bit-for-bit comparison of results.json and results.csv)."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", "--accuracy", "fast", "--no-figures", "--out", str(a), "-q"]) == 0
+    assert main(["run", str(a / "results.json"), "--no-figures", "--out", str(b), "-q"]) == 0
+    assert json.loads((a / "results.json").read_text())["scene"]["simulate"]["settings"]["tol"] == 1e-6
+    assert (b / "results.json").read_bytes() == (a / "results.json").read_bytes()
+    assert (b / "results.csv").read_bytes() == (a / "results.csv").read_bytes()
