@@ -175,6 +175,10 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         raise InputError("[sweep]: a calibration file takes no sweep; give one [[experiment]] table per measured profile instead")
     if isinstance(data.get("simulate"), dict) and "sensitivities" in data["simulate"]:
         raise InputError("simulate.sensitivities: not used by a calibration (standard errors are reported instead); remove it")
+    for key in ("effects", "axial_points", "chunk_size"):  # the fit solves the surface and Eq. [2] at the measured z
+        if isinstance(data.get("simulate"), dict) and key in data["simulate"]:
+            raise InputError(f"simulate.{key}: not used by a calibration (the fit evaluates the azimuthal solve and "
+                             "Eq. [2] at the measured points, all experiments in one batch); remove it")
     scene = jaxdrum.parse_scene(data, source=source, extra_tables=("fit", "experiment"))
     if "fit" not in data:
         raise InputError("[fit]: missing; a calibration file needs [fit] parameters = [...] and one [[experiment]] per measured profile")

@@ -263,6 +263,10 @@ def _parse_simulate(table: Mapping) -> dict:
     out["settings"] = settings
     if "axial_points" in table:
         out["axial_points"] = _integer("simulate.axial_points", table["axial_points"], 3, 100000)
+        if "chou_lee" not in out.get("effects", EFFECTS):
+            raise InputError(
+                f"simulate.axial_points = {out['axial_points']}: only the chou_lee effect uses it, and simulate.effects "
+                "leaves chou_lee out; remove it or add \"chou_lee\" to the effects")
     if "chunk_size" in table:
         out["chunk_size"] = _integer("simulate.chunk_size", table["chunk_size"], 1, 1 << 20)
     return out
@@ -459,8 +463,10 @@ def resolved_scene(scene: Scene) -> dict:
     # every solver setting (the preset's and any changed), so that the scene reruns exactly
     fields = {k: getattr(s, k) for k in SETTINGS_KEYS}
     fields["n_steps"] = "adaptive" if s.n_steps is None else s.n_steps
-    out["simulate"].update(solver=s.solver, n_steps=fields["n_steps"], settings=fields,
-                           axial_points=scene.axial_points, chunk_size=scene.chunk_size)
+    out["simulate"].update(solver=s.solver, n_steps=fields["n_steps"], settings=fields)
+    if "chou_lee" in scene.effects:  # (the only effect that uses it)
+        out["simulate"]["axial_points"] = scene.axial_points
+    out["simulate"]["chunk_size"] = scene.chunk_size
     if scene.sweep:
         out["sweep"] = {"mode": scene.sweep_mode, **scene.sweep}
     return out

@@ -406,6 +406,9 @@ def load_sensitivity_scene(path):
     try:
         if scene.sweep:
             raise InputError("[sweep]: a sensitivity scene samples its [ranges]; remove the [sweep] table")
+        if scene.sensitivities:
+            raise InputError("simulate.sensitivities: not used by jaxdrum sensitivity (it computes Sobol indices over "
+                             "[ranges], no local derivatives); remove it, or use jaxdrum run for local sensitivities")
         if "ranges" not in scene.extra:
             raise InputError("[ranges]: missing; give the uncertain inputs as \"table.key\" = [lower, upper], e.g. \"material.granular_viscosity\" = [0.003, 0.009]")
         ranges = parse_ranges(scene.extra["ranges"])

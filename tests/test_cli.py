@@ -96,7 +96,7 @@ def test_resolved_scene_round_trips_every_setting(preset):
     from jaxdrum._scene import ACCURACY, load_scene, parse_scene, resolved_scene
 
     for settings in (ACCURACY[preset], _changed(ACCURACY[preset]), dataclasses.replace(ACCURACY[preset], n_steps=None, rtol=1e-9)):
-        scene = dataclasses.replace(load_scene(None), settings=settings, effects=("azimuthal", "axial"), axial_points=51)
+        scene = dataclasses.replace(load_scene(None), settings=settings, axial_points=51)
         text = json.dumps(resolved_scene(scene))
         again = parse_scene(json.loads(text))
         assert again.settings == scene.settings, (preset, settings)

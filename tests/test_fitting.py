@@ -356,6 +356,9 @@ _EXP = "[[experiment]]\ncritical_speed_fraction = 0.3\nprofile = \"a.csv\"\n"
     (_TOML + "[sweep]\n\"operation.fill\" = [0.3, 0.4]\n" + _FIT + _EXP, "[sweep]: a calibration file takes no sweep"),
     (_TOML + "[fitt]\n" + _EXP, "[fitt]: unknown table"),
     (_TOML + _FIT + "[experiment\n", "invalid TOML"),
+    (_TOML + "[simulate]\neffects = [\"azimuthal\"]\n" + _FIT + _EXP, "simulate.effects: not used by a calibration"),
+    (_TOML + "[simulate]\naxial_points = 51\n" + _FIT + _EXP, "simulate.axial_points: not used by a calibration"),
+    (_TOML + "[simulate]\nchunk_size = 8\n" + _FIT + _EXP, "simulate.chunk_size: not used by a calibration"),
 ])
 def test_bad_calibration_file(tmp_path, capsys, toml, msg):
     cal = _calib(tmp_path, toml=toml)

@@ -260,6 +260,7 @@ def test_sensitivity_command_on_the_drum(tmp_path):
     ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\nsample = 64', "did you mean 'samples'"),
     ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\nconf_level = 95', "sobol.conf_level = 95"),
     ('[ranges]\nmu = [0.3, 0.5]\n[sweep]\n"operation.fill" = [0.2, 0.3]', "remove the [sweep] table"),
+    ('[ranges]\nmu = [0.3, 0.5]\n[simulate]\nsensitivities = ["eta"]', "simulate.sensitivities: not used by jaxdrum sensitivity"),
 ])
 def test_sensitivity_scene_errors_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"

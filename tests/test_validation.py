@@ -135,6 +135,11 @@ INVALID_SCENES = [
     ("n_steps_one", "[simulate]\nn_steps = 1\n", ["simulate.n_steps = 1", "integer in [2, 100000]"]),
     ("n_steps_float", "[simulate]\nn_steps = 48.0\n", ["simulate.n_steps = 48.0", "integer"]),
     ("accuracy_list", '[simulate]\naccuracy = ["high"]\n', ["simulate.accuracy = ['high']", "must be one of fast, default, high"]),
+    ("axial_points_unused", '[simulate]\neffects = ["azimuthal", "axial"]\naxial_points = 51\n',
+     ["simulate.axial_points = 51", "only the chou_lee effect uses it"]),
+    ("settings_unknown", "[simulate.settings]\ntoll = 1e-6\n", ["simulate.settings.toll: unknown key", "did you mean 'tol'?"]),
+    ("settings_range", "[simulate.settings]\ntol = 2.0\n", ["simulate.settings: tol = 2.0 must be in (0, 1)"]),
+    ("settings_bool", "[simulate.settings]\nfallback = 1\n", ["simulate.settings.fallback = 1", "true or false"]),
     ("rtol_with_fixed_steps", "[simulate]\nn_steps = 48\nrtol = 1e-8\n", ["simulate.rtol = 1e-08", "adaptive steps only"]),
     # values in sweeps, and cases of a sweep
     ("sweep_value_range", '[sweep]\n"operation.fill" = [0.3, 1.2]\n', ["sweep.\"operation.fill\"[1] = 1.2", "valid range is (0, 1)"]),
