@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._errors import InputError
 from ._params import WARNINGS
 from ._run import Results
 from ._scene import resolved_scene
@@ -65,20 +66,75 @@ def write_csv(results: Results, path: Path) -> None:
             w.writerow([repr(float(d[i])) if isinstance(d[i], (float, np.floating)) else d[i] for d in data])
 
 
+#: written into every output directory; only a directory holding it is ever replaced
+MARKER = ".jaxdrum-output"
+
+
+def _check_replaceable(out: Path) -> None:
+    """An existing ``out`` is replaced whole, so it must be one jaxdrum wrote (or empty): never a
+    directory of the user's (``--out .``) that would lose its files."""
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise InputError(f"{out}: exists and is not a directory; choose another output directory")
+    if any(out.iterdir()) and not (out / MARKER).is_file():
+        raise InputError(
+            f"{out}: exists, is not empty and was not written by jaxdrum (no {MARKER} in it), and an output "
+            "directory is replaced whole; choose another output directory or empty it")
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories in one atomic step (Linux ``renameat2(RENAME_EXCHANGE)``); False where
+    the platform or file system does not offer it (the caller then renames twice)."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
 @contextlib.contextmanager
 def atomic_output_dir(out_dir: str | os.PathLike):
-    """Yield a temporary directory beside ``out_dir``; on success move its files into ``out_dir``
-    (each by an atomic rename), on any error delete it, so that no partial result appears."""
+    """Yield a staging directory beside ``out_dir``; on success swap it in whole for ``out_dir``
+    (an earlier run's files do not survive beside the new ones), on any error delete it, so that
+    ``out_dir`` holds either the earlier results or the new ones, never a mixture and never a part.
+
+    The swap is one atomic exchange of the two directories (Linux ``renameat2``), else two
+    renames (the earlier directory aside as ``.NAME.old-*``, the staging one in; a process killed
+    between them leaves both complete, under their own names). An existing
+    ``out_dir`` that jaxdrum did not write (it lacks ``MARKER``) and is not empty is refused
+    (``InputError``) before anything is written.
+    """
     out = Path(out_dir)
+    _check_replaceable(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    old = None
     try:
         yield tmp
-        out.mkdir(exist_ok=True)
-        for f in sorted(tmp.iterdir()):
-            os.replace(f, out / f.name)
+        (tmp / MARKER).write_text("written by jaxdrum; the next run into this directory replaces it whole\n")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 -> what mkdir would have made
+        _check_replaceable(out)
+        if out.exists() and _exchange(tmp, out):
+            old = tmp  # now holds the earlier results, deleted below
+        else:
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+                os.replace(out, old)  # (renaming a directory onto an empty one replaces it)
+            os.replace(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def save_figures(figures: dict, directory: Path, dpi: int = 120) -> None:

@@ -404,3 +404,89 @@ def test_run_scene_attaches_regime_and_warnings(monkeypatch):
     res = jaxdrum.run_scene(jaxdrum.parse_scene({"sweep": {"operation.critical_speed_fraction": [0.005, 0.85]}}))
     assert list(res.regime) == ["slumping", "cataracting"]
     assert res.warnings == [("slumping",), ("cataracting",)]
+
+
+def test_earlier_files_do_not_survive_a_new_run(tmp_path):
+    """The output directory is swapped in whole: an earlier sweep's results.nc and figures are gone
+    after a single-case run into the same directory."""
+    out = tmp_path / "out"
+    jaxdrum.write_results(_fake_results(), out, figures=False)
+    for stale in ("results.nc", "sweep.png", "experiment_a.png"):  # what an earlier run wrote
+        (out / stale).write_bytes(b"earlier run")
+    files = jaxdrum.write_results(_fake_results(jaxdrum.parse_scene({"operation": {"fill": 0.2}})), out, figures=False)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["results.csv", "results.json"]
+    assert sorted(p.name for p in files) == ["results.csv", "results.json"]
+    assert json.loads((out / "results.json").read_text())["scene"]["operation"]["fill"] == 0.2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_directory_jaxdrum_did_not_write_is_not_replaced(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    with pytest.raises(jaxdrum.InputError, match="was not written by jaxdrum"):
+        jaxdrum.write_results(_fake_results(), mine, figures=False)
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine"]
+
+
+_KILLED_WRITER = """
+import os, sys, time
+sys.path.insert(0, {tests!r})
+import jaxdrum, jaxdrum._output
+from test_validation import _fake_results
+out, flag, where = sys.argv[1], sys.argv[2], sys.argv[3]
+def stall():
+    open(flag, "w").close()
+    time.sleep(60)  # killed here
+real_csv, real_replace = jaxdrum._output.write_csv, os.replace
+def slow_csv(results, path):  # mid-write: half a file written
+    real_csv(results, path)
+    with open(path, "a") as fh:
+        fh.write("half a row")
+    stall()
+def slow_replace(a, b):  # between two renames of the swap
+    real_replace(a, b)
+    stall()
+if where == "csv":
+    jaxdrum._output.write_csv = slow_csv
+else:
+    os.replace = slow_replace
+jaxdrum.write_results(_fake_results(jaxdrum.parse_scene({{"operation": {{"fill": 0.2}}}})), out, figures=False)
+"""
+
+
+@pytest.mark.parametrize("where", ["csv", "swap"])
+def test_run_killed_mid_write_leaves_one_whole_run(tmp_path, where):
+    """A writer killed by SIGKILL (a subprocess) while writing a file, or between two renames of
+    moving its results into place, leaves the output directory holding exactly the earlier
+    results or exactly the new ones: never a half file, never a mixture of two runs."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out, flag = tmp_path / "out", tmp_path / "writing"
+    jaxdrum.write_results(_fake_results(), out, figures=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    script = tmp_path / "writer.py"
+    script.write_text(_KILLED_WRITER.format(tests=str(Path(__file__).parent)))
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    proc = subprocess.Popen([sys.executable, str(script), str(out), str(flag), where], env=env)
+    try:
+        t0 = time.time()
+        while not flag.exists() and proc.poll() is None:
+            assert time.time() - t0 < 120, "the writer never started writing"
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    if after != before:  # then the new run, whole: its json and csv, from the same run
+        assert where == "swap" and not flag.exists(), "killed mid-write, yet the directory changed"
+        assert json.loads(after["results.json"])["scene"]["operation"]["fill"] == 0.2
+        new = jaxdrum._output.results_dict(_fake_results(jaxdrum.parse_scene({"operation": {"fill": 0.2}})))
+        assert json.loads(after["results.json"]) == json.loads(json.dumps(new))
+        assert b"0.2" in after["results.csv"].splitlines()[1]
