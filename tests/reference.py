@@ -303,6 +303,21 @@ def _shoot(Lam, mu, d, rtol, atol, stiff):
     )
 
 
+#: Table I of the paper, SI units (particle density, solids fraction, particle diameter, layer
+#: depth in diameters, repose angle in degrees, granular viscosity, gravity)
+TABLE1 = dict(rho=2500.0, phi=0.58, d=3e-3, h0=1.3, theta0=40.0, eta=0.006, g=9.81, R=0.238, L=0.476)
+
+
+def reference_lambda(R, omega, eta=TABLE1["eta"], rho=TABLE1["rho"], phi=TABLE1["phi"], d=TABLE1["d"],
+                     h0=TABLE1["h0"], theta0=TABLE1["theta0"], g=TABLE1["g"]):
+    """Eq. [4] from the physical inputs (SI; theta0 in degrees), with the bulk density
+    rho_b = phi rho (paper-reading note, section 4): Lambda = 2 P0^3 / (3 eta omega rho_b^2 g^2 R^2),
+    P0 = rho_b g h0 d cos(theta0). Written here from the paper, not taken from jaxdrum."""
+    rho_b = phi * rho
+    P0 = rho_b * g * h0 * d * math.cos(math.radians(theta0))
+    return 2.0 * P0**3 / (3.0 * eta * omega * rho_b**2 * g**2 * R**2)
+
+
 def reference_fill_at(Lambda, mu, d, rtol=1e-12):
     """Fill fraction of the bed under the curve whose inflection point is at signed distance d
     (units of R) from the axis: the area the reference integrates for it, over pi. Lets a test

@@ -2,13 +2,14 @@
 sharing no code with jaxdrum) over the core operating range at the default settings."""
 
 import itertools
+import math
 
 import jax
 import numpy as np
 import pytest
 
 import jaxdrum
-from reference import reference_features, reference_fill_at, reference_surface
+from reference import TABLE1, reference_features, reference_fill_at, reference_lambda, reference_surface
 
 R, L = 0.238, 0.476
 SPEEDS = (0.01, 0.2, 0.4, 0.6, 0.85)  # fraction of critical
@@ -29,13 +30,24 @@ def grid():
     return out
 
 
+def _reference_lambda(frac):
+    return reference_lambda(R, frac * math.sqrt(TABLE1["g"] / R))  # Table I material, speed as given
+
+
 @pytest.fixture(scope="module")
-def reference(grid):
-    return [reference_features(R, L, lam, mu, fill, rtol=1e-12) for lam, (_, fill, mu) in zip(grid["Lambda"], CASES)]
+def reference():
+    """The reference's features, with Lambda from the physical inputs by the reference's own Eq. [4]."""
+    return [reference_features(R, L, _reference_lambda(frac), mu, fill, rtol=1e-12) for frac, fill, mu in CASES]
+
+
+def test_lambda_from_the_physical_inputs(grid):
+    """jaxdrum's Lambda against Eq. [4] written out in the reference (and Table I's 0.19315)."""
+    np.testing.assert_allclose(grid["Lambda"], [_reference_lambda(c[0]) for c in CASES], rtol=1e-13)
+    assert _reference_lambda(0.6) == pytest.approx(0.19315, rel=1e-4)
 
 
 def test_reference_reproduces_table1():
-    r = reference_surface(0.1931519207607966, 0.4, 0.4)
+    r = reference_surface(_reference_lambda(0.6), 0.4, 0.4)
     assert r["y_mid"] * R * 100 == pytest.approx(-1.908, abs=5e-4)
     assert r["y_end"] * R * 100 == pytest.approx(16.72, abs=5e-3)
 
@@ -61,5 +73,5 @@ def test_fill_constraint_residual(grid, reference):
     az = grid["azimuthal"]
     assert np.abs(az["fill_residual"]).max() < 1e-12
     np.testing.assert_array_equal(az["fill_residual"], az["fill"] - fills)
-    ref = np.array([reference_fill_at(lam, c[2], d / R) for lam, c, d in zip(grid["Lambda"], CASES, az["inflection_distance"])])
+    ref = np.array([reference_fill_at(_reference_lambda(c[0]), c[2], d / R) for c, d in zip(CASES, az["inflection_distance"])])
     assert np.abs(ref - fills).max() < 1e-10  # the discretisation error of the returned curve
