@@ -52,7 +52,8 @@ Hard lanes (fallback tiers)
 A lane whose error estimate exceeds ``tol`` (or that did not converge) is re-solved with three
 times the steps (tier 1, same explicit scheme), and if that fails too, with an adaptive L-stable
 implicit scheme (tier 2, ``fallback_solver``, Kvaerno5 PID-controlled to ``fallback_rtol``). Tier
-2 is for small Lambda, where a surface can run along the shell inside a layer of thickness
+2 (whose error estimate is twice the difference from a solve at a tenth of its tolerances, d-shift
+included, run only for tier-2 lanes) is for small Lambda, where a surface can run along the shell inside a layer of thickness
 ~Lambda before it leaves it (it *hugs* the shell); that slow manifold attracts neighbouring
 curves at a rate ~2/Lambda per unit length, so the problem is stiff there and an explicit scheme
 with few steps is unstable. Each tier sits in a ``lax.while_loop`` that runs while some lane still
@@ -204,8 +205,10 @@ class AzimuthalSurface(eqx.Module):
         fallback: the tier that solved the lane (int): 0 the primary fixed-step solve, 1 the same
             scheme with three times the steps, 2 the adaptive implicit fallback.
         error: estimated error of the point coordinates (units of R; metres once scaled): the
-            difference from a solve with a quarter fewer fixed steps (d-shift included) and the
-            end-point residual max |r^2 - 1|; for tier-2 (adaptive) lanes the residual alone.
+            difference from a solve with a quarter fewer fixed steps (d-shift included), for
+            tier-2 (adaptive) lanes twice the difference from a solve at a tenth of its
+            tolerances, and at least the end-point residual max |r^2 - 1| plus the d-shift the
+            fill residual implies; an adaptive primary solve (``n_steps=None``) has the last two only.
     """
 
     x_mid: jax.Array
@@ -349,9 +352,13 @@ def _refined(settings: SolverSettings) -> int | None:
     return None if settings.n_steps is None else 3 * settings.n_steps
 
 
-def _fallback(settings: SolverSettings) -> _Scheme:
-    return _Scheme(settings.fallback_solver, None, None, settings.fallback_rtol, settings.fallback_rtol * 1e-2,
-                   settings.max_steps, settings.ell, settings.arc_fraction)
+def _fallback(settings: SolverSettings, tighter: bool = False) -> _Scheme:
+    """The adaptive implicit scheme of tier 2; ``tighter``: at a tenth of its tolerances, the
+    solve whose difference estimates tier 2's error (the end-point residual alone misses errors
+    where a branch leaves the shell at a grazing angle, the very case tier 2 is for)."""
+    rtol = settings.fallback_rtol * (0.1 if tighter else 1.0)
+    return _Scheme(settings.fallback_solver, None, None, rtol, rtol * 1e-2, settings.max_steps, settings.ell,
+                   settings.arc_fraction)
 
 
 def inflection_point(d, Lambda, mu):
@@ -547,7 +554,12 @@ def _fill_shift(p, G, dG):
 
 
 def _error_estimate(d, p, G, dG, check: _Scheme | None):
-    """Estimated error (units of R) of the six point coordinates of a fixed-step solve at d.
+    """Estimated error (units of R) of the six point coordinates of a solve at d.
+
+    ``check`` is the fixed-step scheme with a quarter fewer steps (tiers 0 and 1), or for the
+    adaptive tier 2 the same scheme at a tenth of its tolerances (whose own error is then about
+    a tenth of the returned one: twice the difference bounds the returned error); ``None`` (an
+    adaptive primary solve) leaves the end-point residual and the fill shift.
 
     The end-point residual |r^2 - 1| alone misses errors along the curve where a branch leaves
     the shell at a grazing angle, and errors in the area (hence in d) of thin beds; the difference
@@ -562,7 +574,11 @@ def _error_estimate(d, p, G, dG, check: _Scheme | None):
     Gc, ok = _features(d, p[0], p[1], check)
     delta = Gc - G
     shift = delta[_FILL] / jnp.where(dG[_FILL] == 0, 1.0, dG[_FILL])
-    err = jnp.maximum(res, jnp.max(jnp.abs(delta[:6] - dG[:6] * shift)) + _fill_shift(p, G, dG))
+    # the adaptive check is the more accurate solve: its difference is (1 - ~1/10) of the returned
+    # error, and adaptive errors follow the tolerance only roughly, hence the factor 2 (measured:
+    # the plain difference fell 5 % short of the actual error at Lambda 1e-4, mu 0, fill 0.999)
+    factor = 2.0 if check.n_arc is None else 1.0
+    err = jnp.maximum(res, factor * jnp.max(jnp.abs(delta[:6] - dG[:6] * shift)) + _fill_shift(p, G, dG))
     return jnp.where(ok, err, jnp.inf)
 
 
@@ -604,7 +620,7 @@ def _solve_primal(p, settings: SolverSettings):
             p, d0, d, G, n, conv, integ, err, tier = state
             start = jnp.where(conv, d, d0)
             d2, G2, dG2, n2, conv2, integ2 = _newton(p, start, _fallback(settings), settings, 3 * settings.max_newton)
-            err2 = _error_estimate(d2, p, G2, dG2, None)
+            err2 = _error_estimate(d2, p, G2, dG2, _fallback(settings, tighter=True))
             return p, d0, d2, G2, n + n2, conv2, integ2, err2, jnp.full_like(tier, 2)
 
         state = _gated(valid & ~(conv & (err <= settings.tol)), implicit, (p, d0, d, G, n, conv, integ, err, tier))

@@ -58,10 +58,10 @@ def test_all_valid_lanes_ok_and_accurate(result, reference):
 
 
 def test_error_estimate_bounds_the_error(result, reference):
-    """The reported estimate is at least the actual error of the returned points (tiers 0, 1)."""
+    """The reported estimate is at least the actual error of the returned points, on every tier
+    (the adaptive tier 2 included: the hard lanes here are solved by it)."""
+    assert {int(t) for t in result.fallback[:N_VALID]} == {0, 1, 2}
     for i, ref in enumerate(reference):
-        if int(result.fallback[i]) == 2:
-            continue
         err = max(abs(float(getattr(result, k)[i]) - ref[k]) for k in POINTS)
         assert err <= max(float(result.error[i]), 1e-11), CASES[i]
 

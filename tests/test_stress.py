@@ -313,6 +313,24 @@ def test_gradients_match_finite_differences(solved, benign, finite_differences, 
             assert err <= 1e-7 * R + 1e-6 * abs(ad), f"d {o} / d {name}: AD {ad:.10g}, FD {fd[j, i]:.10g} (scaled, m)"
 
 
+def test_error_estimate_bounds_the_error(solved, reference):
+    """The reported solver_error is at least the actual error against the reference, on every
+    lane of the grid, whatever tier solved it (tier 2 included: its estimate is the difference
+    from a tighter adaptive solve)."""
+    az = solved["azimuthal"]
+    short = []
+    for i in range(N_GRID):
+        err = max(abs(az[k][i] - reference[i][k]) for k in FEATURES)
+        # floor 5e-11 R: below it the reference's own error and the solve noise of the thinnest
+        # beds compete (measured: 3.8e-11 R against an estimate of 3.6e-11 R at L1-mu0-a0.001, tier 0)
+        if err > max(az["solver_error"][i], 5e-11 * CASES[i]["R"]):
+            short.append(f"{IDS[i]} (tier {az['solver_tier'][i]}): error {err / CASES[i]['R']:.2e} R > estimate "
+                         f"{az['solver_error'][i] / CASES[i]['R']:.2e} R")
+    tiers = np.bincount(az["solver_tier"][:N_GRID], minlength=3)
+    print(f"\nstress grid lanes per tier {tiers.tolist()}; estimate below the error: {len(short)}")
+    assert tiers[2] > 0 and not short, short
+
+
 def test_worst_case_over_the_handled_grid(solved, reference, refilled):
     """The numbers the issue's closing note asks for (printed with -s), over the cases not in KNOWN_HARD."""
     ok = [i for i, cid in enumerate(IDS) if "reference" not in KNOWN_HARD.get(cid, {})]
