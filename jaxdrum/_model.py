@@ -17,7 +17,6 @@ from ._validate import inputs_in_range
 
 EFFECTS = ("azimuthal", "axial", "chou_lee")
 SENSITIVITY_OUTPUTS = ("y_mid", "y_end", "V_disp", "alpha_z")
-_NEEDS = {"azimuthal": (), "axial": ("azimuthal",), "chou_lee": ("azimuthal", "axial")}
 
 #: Number of times each stage was traced (not run) in this process. Tests use it to prove that
 #: the effects a scene does not ask for are never traced, hence never compiled or run.

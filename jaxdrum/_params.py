@@ -61,7 +61,6 @@ ALIASES = {
     "d": "particle_diameter", "h0": "layer_depth", "theta0": "repose_angle",
     "eta": "granular_viscosity", "mu": "friction", "omega": "speed", "alpha": "fill", "g": "gravity",
 }
-SHORT_NAMES = {v: k for k, v in ALIASES.items()}
 
 
 def canonical_input(name: str) -> str:
