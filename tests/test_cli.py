@@ -114,3 +114,26 @@ def test_rerun_of_results_json_is_bit_identical(tmp_path):
     assert json.loads((a / "results.json").read_text())["scene"]["simulate"]["settings"]["tol"] == 1e-6
     assert (b / "results.json").read_bytes() == (a / "results.json").read_bytes()
     assert (b / "results.csv").read_bytes() == (a / "results.csv").read_bytes()
+
+
+def test_two_runs_sharing_one_cache_directory(tmp_path):
+    """Two ``jaxdrum run`` processes started together on one empty compilation cache both write
+    the right results (identical to each other and to a third run that reads the cache they
+    filled), so no cache entry was corrupted by the concurrent writes."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, JAXDRUM_CACHE_DIR=str(tmp_path / "cache"), JAX_PLATFORMS="cpu")
+    cmd = [sys.executable, "-m", "jaxdrum.cli", "run", "--accuracy", "fast", "--no-figures", "-q", "--out"]
+    procs = [subprocess.Popen(cmd + [str(tmp_path / f"run{i}")], env=env, stderr=subprocess.PIPE) for i in (0, 1)]
+    for p in procs:
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err.decode()
+    assert any((tmp_path / "cache").iterdir())  # the cache was written
+    third = subprocess.run(cmd + [str(tmp_path / "run2")], env=env, capture_output=True, timeout=600)
+    assert third.returncode == 0, third.stderr.decode()
+    texts = [(tmp_path / f"run{i}" / "results.json").read_bytes() for i in range(3)]
+    assert texts[0] == texts[1] == texts[2]
+    res = json.loads(texts[0])
+    assert res["status"] == "ok" and res["azimuthal"]["y_end"] == pytest.approx(0.1672, abs=5e-5)
