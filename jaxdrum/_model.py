@@ -12,12 +12,11 @@ import jax.numpy as jnp
 
 from ._axial import V_disp, axial_profile, fit_chou_lee
 from ._params import Inputs, Lambda, canonical_input, froude
-from ._surface import AzimuthalSurface, SolverSettings, solve_surface
+from ._surface import STATUS_OK, AzimuthalSurface, SolverSettings, solve_surface
 from ._validate import inputs_in_range
 
 EFFECTS = ("azimuthal", "axial", "chou_lee")
 SENSITIVITY_OUTPUTS = ("y_mid", "y_end", "V_disp", "alpha_z")
-_NEEDS = {"azimuthal": (), "axial": ("azimuthal",), "chou_lee": ("azimuthal", "axial")}
 
 #: Number of times each stage was traced (not run) in this process. Tests use it to prove that
 #: the effects a scene does not ask for are never traced, hence never compiled or run.
@@ -111,8 +110,9 @@ def simulate(
 
     Returns:
         dict with ``Lambda`` (-), ``omega`` (rad/s), ``froude`` (-), ``status`` (int), the
-        requested groups: ``azimuthal`` {y_mid, x_mid, y_end, x_end, x_start, y_start (m), fill (-),
-        newton_steps, solver_tier (fallback tier that solved the case: 0, 1 or 2), solver_error (m,
+        requested groups: ``azimuthal`` {y_mid, x_mid, y_end, x_end, x_start, y_start (m), fill (-,
+        re-evaluated on the returned curve), fill_residual (-, fill minus the requested fill),
+        inflection_distance (m), newton_steps, solver_tier (fallback tier that solved the case: 0, 1 or 2), solver_error (m,
         the solve's error estimate)}, ``axial`` {V_disp, y_center (m)}, ``chou_lee`` {y_c (m), alpha_z (1/m)}, and if
         asked ``sensitivities`` {output: {input: d output / d input (SI)}} and ``elasticities``
         {output: {input: d ln output / d ln input (-)}}.
@@ -129,14 +129,17 @@ def simulate(
     if "azimuthal" in effects:
         result["azimuthal"] = {
             "y_mid": surf.y_mid, "x_mid": surf.x_mid, "y_end": surf.y_end, "x_end": surf.x_end,
-            "x_start": surf.x_start, "y_start": surf.y_start, "fill": surf.fill,
-            "newton_steps": surf.newton_steps, "solver_tier": surf.fallback, "solver_error": surf.error,
+            "x_start": surf.x_start, "y_start": surf.y_start, "fill": surf.fill, "fill_residual": surf.fill_residual,
+            "inflection_distance": surf.inflection_distance, "newton_steps": surf.newton_steps, "solver_tier": surf.fallback, "solver_error": surf.error,
         }
     for group in ("axial", "chou_lee"):
         if group in effects:
             result[group] = out[group]
     if sensitivities:
-        result.update(_sensitivities(inputs, effects, tuple(sensitivities), settings, n_z))
+        sens, status = _sensitivities(inputs, effects, tuple(sensitivities), settings, n_z)
+        # a lane that solved but whose derivatives are not finite says so (derivative_non_finite)
+        result["status"] = jnp.where(surf.status == STATUS_OK, status, surf.status)
+        result.update(sens)
     return result
 
 
@@ -148,14 +151,17 @@ def _sensitivities(inputs, effects, names, settings, n_z) -> dict:
     def f(values):
         x = inputs.replace(**dict(zip(fields, values)))
         out = _forward(x, effects, settings, n_z)
-        return jnp.stack([_scalar(out, o) for o in outputs])
+        values = jnp.stack([_scalar(out, o) for o in outputs])
+        return values, (values, out["azimuthal"].status)
 
     x0 = tuple(jnp.asarray(getattr(inputs, f), jnp.float64) for f in fields)
-    y0 = f(x0)
-    jac = jax.jacfwd(f)(x0)  # tuple over inputs of (n_outputs,)
+    # the status traced with the derivatives: derivative_non_finite where an ok lane's Jacobian is not
+    jac, (y0, status) = jax.jacfwd(f, has_aux=True)(x0)  # jac: tuple over inputs of (n_outputs,)
+    usable = status == STATUS_OK  # a lane without derivatives gets NaN, not the solver's zero tangent
+    jac = tuple(jnp.where(usable, j, jnp.nan) for j in jac)
     sens = {o: {n: jac[j][i] for j, n in enumerate(names)} for i, o in enumerate(outputs)}
     elas = {o: {n: jac[j][i] * x0[j] / y0[i] for j, n in enumerate(names)} for i, o in enumerate(outputs)}
-    return {"sensitivities": sens, "elasticities": elas}
+    return {"sensitivities": sens, "elasticities": elas}, status
 
 
 @functools.lru_cache(maxsize=None)

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -355,6 +356,9 @@ _EXP = "[[experiment]]\ncritical_speed_fraction = 0.3\nprofile = \"a.csv\"\n"
     (_TOML + "[sweep]\n\"operation.fill\" = [0.3, 0.4]\n" + _FIT + _EXP, "[sweep]: a calibration file takes no sweep"),
     (_TOML + "[fitt]\n" + _EXP, "[fitt]: unknown table"),
     (_TOML + _FIT + "[experiment\n", "invalid TOML"),
+    (_TOML + "[simulate]\neffects = [\"azimuthal\"]\n" + _FIT + _EXP, "simulate.effects: not used by a calibration"),
+    (_TOML + "[simulate]\naxial_points = 51\n" + _FIT + _EXP, "simulate.axial_points: not used by a calibration"),
+    (_TOML + "[simulate]\nchunk_size = 8\n" + _FIT + _EXP, "simulate.chunk_size: not used by a calibration"),
 ])
 def test_bad_calibration_file(tmp_path, capsys, toml, msg):
     cal = _calib(tmp_path, toml=toml)
@@ -441,3 +445,22 @@ def test_calibration_notebook_executes():
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     assert "not identifiable" in text
     assert "Error" not in text
+
+
+def test_objective_flags_an_experiment_without_derivatives(example, monkeypatch):
+    """An experiment whose solve converges but whose Jacobian is not finite (injected: NaN) is not
+    ok for the fit (status derivative_non_finite, so the evaluation is rejected and a failing start
+    is reported), instead of contributing a silent zero gradient."""
+    from jaxdrum import _surface as S
+
+    real = S._jacobian
+    monkeypatch.setattr(S, "_jacobian", lambda d, p, settings, tier: real(d, p, settings, tier) * jnp.nan)
+    S._solver_for.cache_clear()
+    try:
+        st = jaxdrum.SolverSettings(fallback=False)  # the primary tier only: a short compile
+        evaluate = fitting.compiled_objective.__wrapped__(example.parameters, st)
+        data = jax.tree_util.tree_map(np.asarray, fitting.pack(example))
+        out = jax.device_get(evaluate(np.array([np.log(0.006), 0.2]), data))
+    finally:
+        S._solver_for.cache_clear()
+    assert {jaxdrum.STATUS_NAMES[int(s)] for s in out["status"]} == {"derivative_non_finite"}

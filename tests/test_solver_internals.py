@@ -54,14 +54,14 @@ def test_all_valid_lanes_ok_and_accurate(result, reference):
     for i, ref in enumerate(reference):
         for k in POINTS:
             assert abs(float(getattr(result, k)[i]) - ref[k]) < 1e-8, (CASES[i], k)
-        assert abs(float(result.fill[i]) - CASES[i][2]) < 1e-12
+        assert abs(float(result.fill_residual[i])) < 1e-12
 
 
 def test_error_estimate_bounds_the_error(result, reference):
-    """The reported estimate is at least the actual error of the returned points (tiers 0, 1)."""
+    """The reported estimate is at least the actual error of the returned points, on every tier
+    (the adaptive tier 2 included: the hard lanes here are solved by it)."""
+    assert {int(t) for t in result.fallback[:N_VALID]} == {0, 1, 2}
     for i, ref in enumerate(reference):
-        if int(result.fallback[i]) == 2:
-            continue
         err = max(abs(float(getattr(result, k)[i]) - ref[k]) for k in POINTS)
         assert err <= max(float(result.error[i]), 1e-11), CASES[i]
 
@@ -83,7 +83,10 @@ def test_fill_residual_reevaluated(result):
         scheme = [S._primary(DEFAULT), S._fixed(DEFAULT, S._refined(DEFAULT)), S._fallback(DEFAULT)][tier]
         G, ok = S._features(jnp.asarray(result.inflection_distance[i]), jnp.asarray(CASES[i][0]), jnp.asarray(CASES[i][1]), scheme)
         assert bool(ok)
-        assert abs(float(G[S._FILL]) - CASES[i][2]) < 1e-10, CASES[i]
+        # the reported fill is that of the returned curve (not extrapolated), and so is the residual
+        assert abs(float(G[S._FILL]) - float(result.fill[i])) <= 1e-15, CASES[i]
+        assert float(result.fill_residual[i]) == float(result.fill[i]) - CASES[i][2]
+        assert abs(float(result.fill_residual[i])) < 1e-12, CASES[i]
 
 
 def test_invalid_lane_reported_not_poisoning(result, batched):
@@ -100,7 +103,7 @@ def test_two_stage_matches_newton():
     p = jnp.array([0.5, 0.3, 0.3])
     d0 = S.chord_distance(p[2])
     d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S._primary(DEFAULT), DEFAULT, 20, atol=1e-12))(p, d0)
-    d2, G2, dG2, n2, ok2 = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT))(p, d0)
+    d2, G2, dG2, n2, ok2, _ = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT))(p, d0)
     assert bool(ok2)
     assert abs(float(d1 - d2)) < 1e-12
     np.testing.assert_allclose(np.asarray(G2[:7]), np.asarray(G1[:7]), atol=1e-12)
@@ -210,3 +213,60 @@ def test_compiled_programs_hold_no_host_callback():
     for name, lowered in programs.items():
         assert "python_cpu_callback" not in lowered.as_text(), name
     assert eqx_errors.EQX_ON_ERROR == "raise"  # restored after tracing
+
+
+def test_branch_cut_off_at_max_steps_is_not_ok():
+    """diffrax's success flag is kept: with adaptive steps capped at 3 per segment no branch can
+    reach the shell at rtol 1e-10 (the primary adaptive solve and the adaptive tier 2 alike), so
+    every lane must say integration_failed, however small its end-point residual happens to be."""
+    st = SolverSettings(n_steps=None, max_steps=3)
+    lanes = REGULAR + HARD[:2]
+    s = jax.device_get(jax.jit(jax.vmap(lambda L, m, a: solve_surface(L, m, a, st)))(*_batch(lanes)))
+    names = [S.STATUS_NAMES[int(c)] for c in s.status]
+    assert names == ["integration_failed"] * len(lanes), names
+    # and diffrax's flag itself, on one shot: cut off vs finished
+    args = (jnp.asarray(-0.158), jnp.asarray(0.19315), jnp.asarray(0.4))
+    assert not bool(jax.jit(lambda *a: S._features(*a, S._fallback(st))[1])(*args))
+    assert bool(jax.jit(lambda *a: S._features(*a, S._fallback(DEFAULT))[1])(*args))
+
+
+@pytest.fixture
+def poisoned_jacobian(monkeypatch):
+    """The solver with the Jacobian of every lane with mu > 0.5 replaced by NaN (an injected
+    failure of the derivative of a lane that solves); the solver cache is cleared around it."""
+    real = S._jacobian
+
+    def poisoned(d, p, settings, tier):
+        J = real(d, p, settings, tier)
+        return jnp.where(p[1] > 0.5, jnp.nan, J)
+
+    monkeypatch.setattr(S, "_jacobian", poisoned)
+    S._solver_for.cache_clear()
+    jaxdrum.compiled_simulator.cache_clear()
+    yield
+    S._solver_for.cache_clear()
+    jaxdrum.compiled_simulator.cache_clear()
+
+
+def test_ok_lane_with_non_finite_jacobian_says_so(poisoned_jacobian):
+    """A lane that solves (status ok) but whose Jacobian is not finite reports
+    derivative_non_finite wherever derivatives are traced (grad / vjp, as fits use them, and
+    simulate's sensitivities, which are NaN for it), instead of a silent zero derivative."""
+    st = SolverSettings(fallback=False)  # the primary tier only: a short compile
+    L, m, a = jnp.array([0.3, 0.3]), jnp.array([0.4, 0.6]), jnp.array([0.4, 0.4])
+    f = jax.vmap(lambda L, m, a: solve_surface(L, m, a, st))
+    primal = jax.device_get(jax.jit(f)(L, m, a))
+    assert [S.STATUS_NAMES[int(c)] for c in primal.status] == ["ok", "ok"]  # nothing traced: no derivative asked
+    def y_end(L):
+        s = f(L, m, a)
+        return s.y_end, s.status
+
+    status, grad = jax.jit(lambda L: (lambda y, pull, st: (st, pull(jnp.ones_like(y))[0]))(*jax.vjp(y_end, L, has_aux=True)))(L)
+    assert float(grad[0]) != 0.0 and float(grad[1]) == 0.0  # finite loss, the failed lane flagged
+    assert [S.STATUS_NAMES[int(c)] for c in status] == ["ok", "derivative_non_finite"]
+    x = jaxdrum.Inputs(friction=jnp.array([0.4, 0.6]), fill=jnp.array([0.4, 0.4])).as_arrays()
+    x = jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), (2,)), x)
+    out = jax.device_get(jaxdrum.compiled_simulator(("azimuthal",), ("eta",), st, 101, True)(x))
+    assert [S.STATUS_NAMES[int(c)] for c in out["status"]] == ["ok", "derivative_non_finite"]
+    sens = out["sensitivities"]["y_end"]["eta"]
+    assert np.isfinite(sens[0]) and sens[0] != 0 and np.isnan(sens[1])
