@@ -53,8 +53,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxdrum  # noqa: E402
-from jaxdrum import SolverSettings, solve_surface  # noqa: E402
-from jaxdrum import _surface  # noqa: E402  (internal: re-evaluate the fill at the returned d)
+from jaxdrum import (  # noqa: E402
+    SolverSettings,
+    _surface,  # noqa: E402  (internal: re-evaluate the fill at the returned d)
+    solve_surface,
+)
 
 try:
     import reference as scipy_reference  # tests/reference.py (written independently of jaxdrum)
@@ -84,9 +87,15 @@ def machine() -> dict:
     import optimistix
 
     return dict(
-        cpu=cpu, cores=os.cpu_count(), platform=platform.platform(), python=platform.python_version(),
-        jax=jax.__version__, diffrax=diffrax.__version__, optimistix=optimistix.__version__,
-        devices=str(jax.devices()), load_average=" ".join(f"{x:.2f}" for x in os.getloadavg()),
+        cpu=cpu,
+        cores=os.cpu_count(),
+        platform=platform.platform(),
+        python=platform.python_version(),
+        jax=jax.__version__,
+        diffrax=diffrax.__version__,
+        optimistix=optimistix.__version__,
+        devices=str(jax.devices()),
+        load_average=" ".join(f"{x:.2f}" for x in os.getloadavg()),
     )
 
 
@@ -133,6 +142,7 @@ def _features(s):
 
 def vdisp_of(settings):
     """V_disp (m) as a function of x = (eta, mu, omega) for a case ``base``."""
+
     def f(x, base):
         inp = base.replace(granular_viscosity=x[0], friction=x[1], speed=x[2])
         s = solve_surface(jaxdrum.Lambda(inp), inp.friction, inp.fill, settings)
@@ -142,7 +152,9 @@ def vdisp_of(settings):
 
 
 def xs_of(inputs):
-    return jnp.stack([jnp.asarray(inputs.granular_viscosity), jnp.asarray(inputs.friction), jnp.asarray(inputs.speed)], axis=-1)
+    return jnp.stack(
+        [jnp.asarray(inputs.granular_viscosity), jnp.asarray(inputs.friction), jnp.asarray(inputs.speed)], axis=-1
+    )
 
 
 def take(inputs, idx):
@@ -181,12 +193,18 @@ class Bench:
         out = dict(seconds=time.perf_counter() - t, status=np.bincount(np.asarray(s.status), minlength=5).tolist())
         if scipy_reference is not None:
             Lam, mu, a = (np.asarray(v) for v in self.dimless)
-            sci = np.array([[scipy_reference.reference_surface(Lam[i], mu[i], a[i], rtol=1e-13)[k] for k in ("y_mid", "y_end")]
-                            for i in range(self.n_cases)])
+            sci = np.array(
+                [
+                    [scipy_reference.reference_surface(Lam[i], mu[i], a[i], rtol=1e-13)[k] for k in ("y_mid", "y_end")]
+                    for i in range(self.n_cases)
+                ]
+            )
             diff = np.abs(sci - self.ref[:, :2]).max()
             out["scipy_1e-13_vs_jax_1e-13"] = float(diff)
         self.reference_check = out
-        print(f"reference: jax dopri8 rtol 1e-13 vs SciPy DOP853 rtol 1e-13: max |dy| = {out.get('scipy_1e-13_vs_jax_1e-13', float('nan')):.2e} R")
+        print(
+            f"reference: jax dopri8 rtol 1e-13 vs SciPy DOP853 rtol 1e-13: max |dy| = {out.get('scipy_1e-13_vs_jax_1e-13', float('nan')):.2e} R"
+        )
 
     # one point of the diagram ----------------------------------------------
     def point(self, label, settings, single=True, grad=True):
@@ -200,15 +218,27 @@ class Bench:
         fres = fill_residual(settings, Lam, mu, a, s.inflection_distance).max()
         status = np.asarray(s.status)
         t_vmap = median_time(fwd, Lam, mu, a, repeats=self.repeats, min_time=0.3) / self.n_cases
-        row = dict(series=label.split(" ")[0], label=label, solver=settings.solver, n_steps=settings.n_steps or "",
-                   rtol=settings.rtol if settings.n_steps is None else "", err_y_mid=err[0], err_y_end=err[1],
-                   err_V_disp=err[2], fill_residual=fres, not_converged=int((status == 1).sum() + (status == 3).sum()),
-                   newton_max=int(np.asarray(s.newton_steps).max()), compile_s=compile_s, t_vmap=t_vmap)
+        row = dict(
+            series=label.split(" ")[0],
+            label=label,
+            solver=settings.solver,
+            n_steps=settings.n_steps or "",
+            rtol=settings.rtol if settings.n_steps is None else "",
+            err_y_mid=err[0],
+            err_y_end=err[1],
+            err_V_disp=err[2],
+            fill_residual=fres,
+            not_converged=int((status == 1).sum() + (status == 3).sum()),
+            newton_max=int(np.asarray(s.newton_steps).max()),
+            compile_s=compile_s,
+            t_vmap=t_vmap,
+        )
         if single:
             one = jax.jit(lambda L, m, al: solve_surface(L, m, al, settings))
             block(one(Lam[0], mu[0], a[0]))
-            row["t_single"] = float(np.median([median_time(one, Lam[i], mu[i], a[i], repeats=self.repeats)
-                                                 for i in range(self.n_single)]))
+            row["t_single"] = float(
+                np.median([median_time(one, Lam[i], mu[i], a[i], repeats=self.repeats) for i in range(self.n_single)])
+            )
         if grad:
             gfun = jax.jit(jax.vmap(jax.grad(vdisp_of(settings))))
             xs = xs_of(self.inputs)
@@ -217,16 +247,21 @@ class Bench:
             row["err_grad_rel"] = float(np.nanmax(np.abs(g - self.ref_grad) / scale))
             row["t_grad_vmap"] = median_time(gfun, xs, self.inputs, repeats=self.repeats, min_time=0.3) / self.n_cases
             vfun = jax.jit(jax.vmap(vdisp_of(settings)))
-            row["t_fwd_phys_vmap"] = median_time(vfun, xs, self.inputs, repeats=self.repeats, min_time=0.3) / self.n_cases
+            row["t_fwd_phys_vmap"] = (
+                median_time(vfun, xs, self.inputs, repeats=self.repeats, min_time=0.3) / self.n_cases
+            )
             if single:
                 g1 = jax.jit(jax.grad(vdisp_of(settings)))
                 one_in = [take(self.inputs, i) for i in range(self.n_single)]
-                row["t_grad_single"] = float(np.median([median_time(g1, xs[i], one_in[i], repeats=self.repeats)
-                                                         for i in range(self.n_single)]))
+                row["t_grad_single"] = float(
+                    np.median([median_time(g1, xs[i], one_in[i], repeats=self.repeats) for i in range(self.n_single)])
+                )
         self.rows.append(row)
-        print(f"  {label:<22} err V_disp {err[2]:.1e} y {max(err[:2]):.1e} fill {fres:.1e}  "
-              f"vmap {t_vmap*1e6:8.1f} us  single {row.get('t_single', float('nan'))*1e3:7.3f} ms  "
-              f"grad/vmap {row.get('t_grad_vmap', float('nan'))*1e6:8.1f} us  (compile {compile_s:.1f} s)")
+        print(
+            f"  {label:<22} err V_disp {err[2]:.1e} y {max(err[:2]):.1e} fill {fres:.1e}  "
+            f"vmap {t_vmap * 1e6:8.1f} us  single {row.get('t_single', float('nan')) * 1e3:7.3f} ms  "
+            f"grad/vmap {row.get('t_grad_vmap', float('nan')) * 1e6:8.1f} us  (compile {compile_s:.1f} s)"
+        )
         return row
 
     def diagram(self):
@@ -269,7 +304,7 @@ class Bench:
         n = min(self.n_cases, 16 if self.quick else 32)
         rows = []
         print("SciPy baseline (solve_ivp DOP853 + brentq):")
-        for rtol in ([1e-5, 1e-7, 1e-8, 1e-9, 1e-10, 1e-12] if not self.quick else [1e-6, 1e-8, 1e-9, 1e-10]):
+        for rtol in [1e-5, 1e-7, 1e-8, 1e-9, 1e-10, 1e-12] if not self.quick else [1e-6, 1e-8, 1e-9, 1e-10]:
             feats, times = [], []
             for i in range(n):
                 ts = []
@@ -278,13 +313,23 @@ class Bench:
                     r = scipy_reference.reference_surface(Lam[i], mu[i], a[i], rtol=rtol)
                     ts.append(time.perf_counter() - t)
                 times.append(min(ts))
-                feats.append([r["y_mid"], r["y_end"], (r["y_end"] - r["y_mid"]) * L_OVER_R / (8 * np.pi), abs(r["fill"] - a[i])])
+                feats.append(
+                    [r["y_mid"], r["y_end"], (r["y_end"] - r["y_mid"]) * L_OVER_R / (8 * np.pi), abs(r["fill"] - a[i])]
+                )
             feats = np.array(feats)
             err = np.abs(feats[:, :3] - self.ref[:n]).max(axis=0)
-            row = dict(rtol=rtol, err_y_mid=err[0], err_y_end=err[1], err_V_disp=err[2], fill_residual=feats[:, 3].max(),
-                       t_single=float(np.median(times)))
+            row = dict(
+                rtol=rtol,
+                err_y_mid=err[0],
+                err_y_end=err[1],
+                err_V_disp=err[2],
+                fill_residual=feats[:, 3].max(),
+                t_single=float(np.median(times)),
+            )
             rows.append(row)
-            print(f"  rtol {rtol:g}: err V_disp {err[2]:.1e} y {max(err[:2]):.1e}  {row['t_single']*1e3:.2f} ms/solve")
+            print(
+                f"  rtol {rtol:g}: err V_disp {err[2]:.1e} y {max(err[:2]):.1e}  {row['t_single'] * 1e3:.2f} ms/solve"
+            )
         self.scipy_rows = rows
         ok = [r for r in rows if max(r["err_y_mid"], r["err_y_end"], r["err_V_disp"]) <= TARGET]
         self.scipy_matched = min(ok, key=lambda r: r["t_single"]) if ok else rows[-1]
@@ -295,10 +340,14 @@ class Bench:
         t = time.perf_counter()
         for i in range(m):
             for k in range(7):
-                scipy_reference.reference_surface(Lam[i] * (1 + 1e-4 * (k % 2)), mu[i] + 1e-5 * (k // 2 % 2), a[i], rtol=r0)
+                scipy_reference.reference_surface(
+                    Lam[i] * (1 + 1e-4 * (k % 2)), mu[i] + 1e-5 * (k // 2 % 2), a[i], rtol=r0
+                )
         self.scipy_grad_time = (time.perf_counter() - t) / m
-        print(f"  matched accuracy (<= {TARGET:g} R): rtol {r0:g}, {self.scipy_matched['t_single']*1e3:.2f} ms/solve; "
-              f"FD gradient (7 solves) {self.scipy_grad_time*1e3:.1f} ms")
+        print(
+            f"  matched accuracy (<= {TARGET:g} R): rtol {r0:g}, {self.scipy_matched['t_single'] * 1e3:.2f} ms/solve; "
+            f"FD gradient (7 solves) {self.scipy_grad_time * 1e3:.1f} ms"
+        )
 
     # targets -------------------------------------------------------------------
     def targets(self):
@@ -315,11 +364,17 @@ class Bench:
         # the same cases in chunks of 1024 (the scene default) and 256
         chunked = {}
         for chunk in (256, 1024):
+
             def run_chunks(L, m, al, chunk=chunk):
-                return [f(L[i:i + chunk], m[i:i + chunk], al[i:i + chunk]) for i in range(0, N - N % chunk, chunk)]
+                return [
+                    f(L[i : i + chunk], m[i : i + chunk], al[i : i + chunk]) for i in range(0, N - N % chunk, chunk)
+                ]
+
             chunked[chunk] = median_time(run_chunks, Lam, mu, a, repeats=3) / (N - N % chunk)
         one = jax.jit(lambda L, m, al: solve_surface(L, m, al, st))
-        t_single = float(np.median([median_time(one, Lam[i], mu[i], a[i], repeats=self.repeats) for i in range(self.n_single)]))
+        t_single = float(
+            np.median([median_time(one, Lam[i], mu[i], a[i], repeats=self.repeats) for i in range(self.n_single)])
+        )
         fwd = jax.jit(jax.vmap(vdisp_of(st)))
         grad = jax.jit(jax.vmap(jax.grad(vdisp_of(st))))
         xs = xs_of(big)
@@ -328,27 +383,45 @@ class Bench:
         one_f = jax.jit(vdisp_of(st))
         one_g = jax.jit(jax.grad(vdisp_of(st)))
         singles = [take(big, i) for i in range(self.n_single)]
-        t_fwd1 = float(np.median([median_time(one_f, xs[i], singles[i], repeats=self.repeats) for i in range(self.n_single)]))
-        t_grad1 = float(np.median([median_time(one_g, xs[i], singles[i], repeats=self.repeats) for i in range(self.n_single)]))
+        t_fwd1 = float(
+            np.median([median_time(one_f, xs[i], singles[i], repeats=self.repeats) for i in range(self.n_single)])
+        )
+        t_grad1 = float(
+            np.median([median_time(one_g, xs[i], singles[i], repeats=self.repeats) for i in range(self.n_single)])
+        )
         two = self.two_devices(N)
         sci = self.scipy_matched["t_single"] if self.scipy_rows else float("nan")
         self.target = dict(
-            N=N, compile_s=compile_s, status=np.bincount(status, minlength=5).tolist(), fallback=int(np.asarray(s.fallback).sum()),
-            t_sweep=t_sweep, t_chunk256=chunked[256], t_chunk1024=chunked[1024], t_single=t_single,
-            t_fwd_vmap=t_fwd, t_grad_vmap=t_grad, t_fwd_single=t_fwd1, t_grad_single=t_grad1, two_devices=two,
-            scipy=sci, scipy_rtol=self.scipy_matched["rtol"] if self.scipy_rows else None, scipy_grad=getattr(self, "scipy_grad_time", float("nan")),
+            N=N,
+            compile_s=compile_s,
+            status=np.bincount(status, minlength=5).tolist(),
+            fallback=int(np.asarray(s.fallback).sum()),
+            t_sweep=t_sweep,
+            t_chunk256=chunked[256],
+            t_chunk1024=chunked[1024],
+            t_single=t_single,
+            t_fwd_vmap=t_fwd,
+            t_grad_vmap=t_grad,
+            t_fwd_single=t_fwd1,
+            t_grad_single=t_grad1,
+            two_devices=two,
+            scipy=sci,
+            scipy_rtol=self.scipy_matched["rtol"] if self.scipy_rows else None,
+            scipy_grad=getattr(self, "scipy_grad_time", float("nan")),
         )
         best_sweep = min([t_sweep, chunked[256], chunked[1024]] + ([two["t_2dev"]] if two else []))
         self.target["best_sweep"] = best_sweep
-        print(f"targets ({N} cases, defaults): sweep {t_sweep*1e6:.1f} us/case (chunks 256: {chunked[256]*1e6:.1f}, "
-              f"1024: {chunked[1024]*1e6:.1f}; 2 devices: {two.get('t_2dev', float('nan'))*1e6:.1f}), single {t_single*1e3:.3f} ms, "
-              f"grad/fwd vmapped {t_grad/t_fwd:.2f}, single {t_grad1/t_fwd1:.2f}; SciPy {sci*1e3:.2f} ms")
+        print(
+            f"targets ({N} cases, defaults): sweep {t_sweep * 1e6:.1f} us/case (chunks 256: {chunked[256] * 1e6:.1f}, "
+            f"1024: {chunked[1024] * 1e6:.1f}; 2 devices: {two.get('t_2dev', float('nan')) * 1e6:.1f}), single {t_single * 1e3:.3f} ms, "
+            f"grad/fwd vmapped {t_grad / t_fwd:.2f}, single {t_grad1 / t_fwd1:.2f}; SciPy {sci * 1e3:.2f} ms"
+        )
 
     def two_devices(self, N):
         code = f"""
 import os, sys, time, json
 os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
-sys.path.insert(0, {str(ROOT / 'benchmarks')!r})
+sys.path.insert(0, {str(ROOT / "benchmarks")!r})
 import jax, numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 import work_precision as wp
@@ -387,7 +460,9 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
             t = median_time(compiled, *args, repeats=1 if n >= 100_000 else 3) / n
             rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
             rows.append(dict(batch=n, t_case=t, temp_MiB=temp / 2**20, peak_rss_MiB=max(rss0, rss1) / 1024))
-            print(f"  batch {n:>7}: {t*1e6:9.1f} us/case, XLA temp {temp/2**20:9.1f} MiB, peak RSS {max(rss0, rss1)/1024:8.0f} MiB")
+            print(
+                f"  batch {n:>7}: {t * 1e6:9.1f} us/case, XLA temp {temp / 2**20:9.1f} MiB, peak RSS {max(rss0, rss1) / 1024:8.0f} MiB"
+            )
         self.scaling_rows = rows
 
     # CLI -----------------------------------------------------------------------
@@ -398,7 +473,9 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
             env = dict(os.environ, JAXDRUM_CACHE_DIR=str(Path(tmp) / "cache"))
             for name in ("cold", "warm"):
                 t = time.perf_counter()
-                proc = subprocess.run(exe + ["--out", str(Path(tmp) / name)], capture_output=True, text=True, env=env, cwd=ROOT)
+                proc = subprocess.run(
+                    exe + ["--out", str(Path(tmp) / name)], capture_output=True, text=True, env=env, cwd=ROOT
+                )
                 out[name] = time.perf_counter() - t
                 if proc.returncode != 0:
                     out[name + "_error"] = proc.stderr.strip().splitlines()[-1:] or ["?"]
@@ -406,12 +483,16 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
             subprocess.run([sys.executable, "-c", "import jaxdrum"], env=env, cwd=ROOT)
             out["import"] = time.perf_counter() - t
         self.cli_times = out
-        print(f"jaxdrum run (Table I, figures on): cold {out['cold']:.1f} s, warm {out['warm']:.1f} s (python + import jaxdrum {out['import']:.1f} s)")
+        print(
+            f"jaxdrum run (Table I, figures on): cold {out['cold']:.1f} s, warm {out['warm']:.1f} s (python + import jaxdrum {out['import']:.1f} s)"
+        )
 
     # outputs -------------------------------------------------------------------
     def write(self, info, wall):
         RESULTS.mkdir(parents=True, exist_ok=True)
-        keys = sorted({k for r in self.rows for k in r}, key=lambda k: list(self.rows[0]).index(k) if k in self.rows[0] else 99)
+        keys = sorted(
+            {k for r in self.rows for k in r}, key=lambda k: list(self.rows[0]).index(k) if k in self.rows[0] else 99
+        )
         with open(RESULTS / "work_precision.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=keys)
             w.writeheader()
@@ -426,10 +507,16 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
         import matplotlib.pyplot as plt
 
         fig, axes = plt.subplots(2, 2, figsize=(12, 9.5))
-        panels = [("t_vmap", "err_V_disp", "forward, vmapped: time per case (s)", "worst V_disp error (R)"),
-                  ("t_single", "err_V_disp", "forward, single compiled call: time per solve (s)", "worst V_disp error (R)"),
-                  ("t_grad_vmap", "err_grad_rel", "gradient of V_disp (eta, mu, omega), vmapped: time per case (s)",
-                   "worst relative gradient error")]
+        panels = [
+            ("t_vmap", "err_V_disp", "forward, vmapped: time per case (s)", "worst V_disp error (R)"),
+            ("t_single", "err_V_disp", "forward, single compiled call: time per solve (s)", "worst V_disp error (R)"),
+            (
+                "t_grad_vmap",
+                "err_grad_rel",
+                "gradient of V_disp (eta, mu, omega), vmapped: time per case (s)",
+                "worst relative gradient error",
+            ),
+        ]
         series = sorted({r["series"] for r in self.rows})
         colors = dict(zip(series, plt.cm.tab10.colors))
         for ax, (tx, ey, xl, yl) in zip(axes.flat, panels):
@@ -439,8 +526,13 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
                     x, y = zip(*pts)
                     ax.loglog(x, y, "o-", color=colors[srs], label=srs, ms=4)
             if tx == "t_single" and self.scipy_rows:
-                ax.loglog([r["t_single"] for r in self.scipy_rows], [r["err_V_disp"] for r in self.scipy_rows], "ks--",
-                          label="SciPy DOP853 + brentq", ms=4)
+                ax.loglog(
+                    [r["t_single"] for r in self.scipy_rows],
+                    [r["err_V_disp"] for r in self.scipy_rows],
+                    "ks--",
+                    label="SciPy DOP853 + brentq",
+                    ms=4,
+                )
             if tx == "t_grad_vmap" and self.scipy_rows:
                 ax.axvline(self.scipy_grad_time, color="k", ls="--", lw=1, label="SciPy FD gradient (7 solves)")
             ax.axhline(TARGET if ey != "err_grad_rel" else 1e-6, color="0.6", lw=0.8, ls=":")
@@ -456,40 +548,74 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
             b = [r["batch"] for r in self.scaling_rows]
             ax.loglog(b, [r["t_case"] for r in self.scaling_rows], "o-", color="C0", label="time per case (s)")
             if self.scipy_rows:
-                ax.axhline(self.scipy_matched["t_single"] / 1000, color="k", ls="--", lw=1, label="SciPy per solve / 1000 (target)")
+                ax.axhline(
+                    self.scipy_matched["t_single"] / 1000,
+                    color="k",
+                    ls="--",
+                    lw=1,
+                    label="SciPy per solve / 1000 (target)",
+                )
             ax.set_xlabel("batch size (vmapped cases per call)")
             ax.set_ylabel("time per case (s)")
             ax.set_title("scaling with the batch size (defaults)")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7, loc="upper center")
             ax2 = ax.twinx()
-            ax2.loglog(b, [max(r["temp_MiB"], 1e-3) for r in self.scaling_rows], "s--", color="C1", label="XLA temp buffers (MiB)")
+            ax2.loglog(
+                b,
+                [max(r["temp_MiB"], 1e-3) for r in self.scaling_rows],
+                "s--",
+                color="C1",
+                label="XLA temp buffers (MiB)",
+            )
             ax2.set_ylabel("XLA temp buffers of one call (MiB)", color="C1")
             ax2.legend(fontsize=7, loc="upper right")
-        fig.suptitle("jaxdrum work-precision (errors vs adaptive Dopri8 rtol 1e-13; Lambda 0.13-12, fill 0.1-0.8, mu 0.05-0.9)")
+        fig.suptitle(
+            "jaxdrum work-precision (errors vs adaptive Dopri8 rtol 1e-13; Lambda 0.13-12, fill 0.1-0.8, mu 0.05-0.9)"
+        )
         fig.tight_layout()
         fig.savefig(RESULTS / "work_precision.png", dpi=110)
         plt.close(fig)
 
     def markdown(self, info, wall) -> str:
-        L = ["# Work-precision benchmark", "",
-             f"Generated by `python benchmarks/work_precision.py{' --quick' if self.quick else ''}` in {wall/60:.1f} min.", "",
-             "## Machine", "", "| | |", "| --- | --- |"]
+        L = [
+            "# Work-precision benchmark",
+            "",
+            f"Generated by `python benchmarks/work_precision.py{' --quick' if self.quick else ''}` in {wall / 60:.1f} min.",
+            "",
+            "## Machine",
+            "",
+            "| | |",
+            "| --- | --- |",
+        ]
         L += [f"| {k} | {v} |" for k, v in info.items()]
         rc = self.reference_check
-        L += ["", f"Reference: jaxdrum, adaptive Dopri8, rtol 1e-13 ({self.n_cases} cases; status counts {rc['status']}); "
-              f"against the SciPy reference at rtol 1e-13: max |dy| = {rc.get('scipy_1e-13_vs_jax_1e-13', float('nan')):.1e} R.", ""]
+        L += [
+            "",
+            f"Reference: jaxdrum, adaptive Dopri8, rtol 1e-13 ({self.n_cases} cases; status counts {rc['status']}); "
+            f"against the SciPy reference at rtol 1e-13: max |dy| = {rc.get('scipy_1e-13_vs_jax_1e-13', float('nan')):.1e} R.",
+            "",
+        ]
         if hasattr(self, "target"):
             T = self.target
             sci = T["scipy"]
             two = T["two_devices"].get("t_2dev", float("nan"))
-            L += ["## Targets (issue 4)", "",
-                  f"Defaults `SolverSettings()` (fallback on); {T['N']} cases; SciPy at matched accuracy: rtol {T['scipy_rtol']} "
-                  f"(worst error <= {TARGET:g} R), {sci*1e3:.2f} ms per solve.", "",
-                  "| target | measured | ratio | goal | met |", "| --- | --- | --- | --- | --- |"]
+            L += [
+                "## Targets (issue 4)",
+                "",
+                f"Defaults `SolverSettings()` (fallback on); {T['N']} cases; SciPy at matched accuracy: rtol {T['scipy_rtol']} "
+                f"(worst error <= {TARGET:g} R), {sci * 1e3:.2f} ms per solve.",
+                "",
+                "| target | measured | ratio | goal | met |",
+                "| --- | --- | --- | --- | --- |",
+            ]
+
             def line(name, t, goal, better_is="ratio>="):
                 ratio = sci / t
-                L.append(f"| {name} | {t*1e6:.1f} us | {ratio:.0f}x below SciPy | >= {goal}x | {'yes' if ratio >= goal else 'no (' + f'{goal/ratio:.1f}x short' + ')'} |")
+                L.append(
+                    f"| {name} | {t * 1e6:.1f} us | {ratio:.0f}x below SciPy | >= {goal}x | {'yes' if ratio >= goal else 'no (' + f'{goal / ratio:.1f}x short' + ')'} |"
+                )
+
             line(f"vmapped sweep, one call of {T['N']}", T["t_sweep"], 1000)
             line("vmapped sweep, chunks of 1024", T["t_chunk1024"], 1000)
             line("vmapped sweep, chunks of 256", T["t_chunk256"], 1000)
@@ -497,42 +623,75 @@ print(json.dumps(dict(devices=len(jax.devices()), t_1dev=t1, t_2dev=t2)))
                 line("vmapped sweep, 2 XLA host devices", two, 1000)
             line("single compiled solve", T["t_single"], 100)
             gv, gs = T["t_grad_vmap"] / T["t_fwd_vmap"], T["t_grad_single"] / T["t_fwd_single"]
-            L += [f"| gradient / forward, vmapped | {T['t_grad_vmap']*1e6:.1f} / {T['t_fwd_vmap']*1e6:.1f} us | {gv:.2f} | <= 3 | {'yes' if gv <= 3 else 'no'} |",
-                  f"| gradient / forward, single | {T['t_grad_single']*1e3:.3f} / {T['t_fwd_single']*1e3:.3f} ms | {gs:.2f} | <= 3 | {'yes' if gs <= 3 else 'no'} |",
-                  f"| gradient vs SciPy FD gradient | {T['t_grad_single']*1e3:.3f} ms vs {T['scipy_grad']*1e3:.1f} ms | {T['scipy_grad']/T['t_grad_single']:.0f}x | | |",
-                  "", f"Sweep status counts (ok, not converged, invalid, non-finite, inaccurate): {T['status']}; lanes re-solved by the fallback: {T['fallback']}. "
-                  f"First call (compile + run): {T['compile_s']:.1f} s.", ""]
-        L += ["## Diagram", "", "Fallback off, every error estimate accepted; errors are the worst over the cases (units of R; "
-              "gradient: relative); times per solve (compiled, warm, median).", "",
-              "| scheme | err y_mid | err y_end | err V_disp | fill residual | grad rel err | vmapped (us) | single (ms) | grad vmapped (us) | grad single (ms) | Newton max | compile (s) |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        fmt = lambda r, k, s=1.0, f="{:.2e}": (f.format(r[k] * s) if k in r and r[k] != "" else "")
+            L += [
+                f"| gradient / forward, vmapped | {T['t_grad_vmap'] * 1e6:.1f} / {T['t_fwd_vmap'] * 1e6:.1f} us | {gv:.2f} | <= 3 | {'yes' if gv <= 3 else 'no'} |",
+                f"| gradient / forward, single | {T['t_grad_single'] * 1e3:.3f} / {T['t_fwd_single'] * 1e3:.3f} ms | {gs:.2f} | <= 3 | {'yes' if gs <= 3 else 'no'} |",
+                f"| gradient vs SciPy FD gradient | {T['t_grad_single'] * 1e3:.3f} ms vs {T['scipy_grad'] * 1e3:.1f} ms | {T['scipy_grad'] / T['t_grad_single']:.0f}x | | |",
+                "",
+                f"Sweep status counts (ok, not converged, invalid, non-finite, inaccurate): {T['status']}; lanes re-solved by the fallback: {T['fallback']}. "
+                f"First call (compile + run): {T['compile_s']:.1f} s.",
+                "",
+            ]
+        L += [
+            "## Diagram",
+            "",
+            "Fallback off, every error estimate accepted; errors are the worst over the cases (units of R; "
+            "gradient: relative); times per solve (compiled, warm, median).",
+            "",
+            "| scheme | err y_mid | err y_end | err V_disp | fill residual | grad rel err | vmapped (us) | single (ms) | grad vmapped (us) | grad single (ms) | Newton max | compile (s) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        fmt = lambda r, k, s=1.0, f="{:.2e}": f.format(r[k] * s) if k in r and r[k] != "" else ""
         for r in self.rows:
-            L.append(f"| {r['label']} | {fmt(r,'err_y_mid')} | {fmt(r,'err_y_end')} | {fmt(r,'err_V_disp')} | {fmt(r,'fill_residual')} | "
-                     f"{fmt(r,'err_grad_rel')} | {fmt(r,'t_vmap',1e6,'{:.1f}')} | {fmt(r,'t_single',1e3,'{:.3f}')} | "
-                     f"{fmt(r,'t_grad_vmap',1e6,'{:.1f}')} | {fmt(r,'t_grad_single',1e3,'{:.3f}')} | {r['newton_max']} | {r['compile_s']:.1f} |")
+            L.append(
+                f"| {r['label']} | {fmt(r, 'err_y_mid')} | {fmt(r, 'err_y_end')} | {fmt(r, 'err_V_disp')} | {fmt(r, 'fill_residual')} | "
+                f"{fmt(r, 'err_grad_rel')} | {fmt(r, 't_vmap', 1e6, '{:.1f}')} | {fmt(r, 't_single', 1e3, '{:.3f}')} | "
+                f"{fmt(r, 't_grad_vmap', 1e6, '{:.1f}')} | {fmt(r, 't_grad_single', 1e3, '{:.3f}')} | {r['newton_max']} | {r['compile_s']:.1f} |"
+            )
         if self.scipy_rows:
-            L += ["", "## SciPy baseline (tests/reference.py: solve_ivp DOP853 + brentq)", "",
-                  "| rtol | err y_mid | err y_end | err V_disp | fill residual | time per solve (ms) |", "| --- | --- | --- | --- | --- | --- |"]
-            L += [f"| {r['rtol']:g} | {r['err_y_mid']:.2e} | {r['err_y_end']:.2e} | {r['err_V_disp']:.2e} | {r['fill_residual']:.1e} | {r['t_single']*1e3:.2f} |"
-                  for r in self.scipy_rows]
+            L += [
+                "",
+                "## SciPy baseline (tests/reference.py: solve_ivp DOP853 + brentq)",
+                "",
+                "| rtol | err y_mid | err y_end | err V_disp | fill residual | time per solve (ms) |",
+                "| --- | --- | --- | --- | --- | --- |",
+            ]
+            L += [
+                f"| {r['rtol']:g} | {r['err_y_mid']:.2e} | {r['err_y_end']:.2e} | {r['err_V_disp']:.2e} | {r['fill_residual']:.1e} | {r['t_single'] * 1e3:.2f} |"
+                for r in self.scipy_rows
+            ]
         if getattr(self, "scaling_rows", None):
-            L += ["", "## Scaling with the batch size (defaults, one vmapped call)", "",
-                  "| batch | time per case (us) | XLA temp buffers (MiB) | peak RSS of the process (MiB) |", "| --- | --- | --- | --- |"]
-            L += [f"| {r['batch']} | {r['t_case']*1e6:.1f} | {r['temp_MiB']:.1f} | {r['peak_rss_MiB']:.0f} |" for r in self.scaling_rows]
+            L += [
+                "",
+                "## Scaling with the batch size (defaults, one vmapped call)",
+                "",
+                "| batch | time per case (us) | XLA temp buffers (MiB) | peak RSS of the process (MiB) |",
+                "| --- | --- | --- | --- |",
+            ]
+            L += [
+                f"| {r['batch']} | {r['t_case'] * 1e6:.1f} | {r['temp_MiB']:.1f} | {r['peak_rss_MiB']:.0f} |"
+                for r in self.scaling_rows
+            ]
         if getattr(self, "cli_times", None):
             c = self.cli_times
-            L += ["", "## `jaxdrum run` wall time (Table I scene, figures written)", "",
-                  f"- cold (empty compilation cache): {c['cold']:.1f} s",
-                  f"- warm (persistent cache filled by the cold run): {c['warm']:.1f} s",
-                  f"- of which starting Python and `import jaxdrum`: {c['import']:.1f} s", ""]
+            L += [
+                "",
+                "## `jaxdrum run` wall time (Table I scene, figures written)",
+                "",
+                f"- cold (empty compilation cache): {c['cold']:.1f} s",
+                f"- warm (persistent cache filled by the cold run): {c['warm']:.1f} s",
+                f"- of which starting Python and `import jaxdrum`: {c['import']:.1f} s",
+                "",
+            ]
         return "\n".join(L) + "\n"
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short run: fewer cases, repeats and batch sizes")
-    ap.add_argument("--skip", default="", help="comma-separated sections to skip: diagram,presets,scipy,targets,scaling,cli")
+    ap.add_argument(
+        "--skip", default="", help="comma-separated sections to skip: diagram,presets,scipy,targets,scaling,cli"
+    )
     ap.add_argument("--no-cache", action="store_true", help="do not use jaxdrum's persistent compilation cache")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
@@ -559,7 +718,7 @@ def main(argv=None):
     info["load_average_end"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
     wall = time.perf_counter() - t0
     bench.write(info, wall)
-    print(f"wrote {RESULTS / 'work_precision.png'}, .md, .csv in {wall/60:.1f} min")
+    print(f"wrote {RESULTS / 'work_precision.png'}, .md, .csv in {wall / 60:.1f} min")
 
 
 if __name__ == "__main__":

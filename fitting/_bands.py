@@ -41,8 +41,11 @@ def profile_band(result, i: int, z, n_draws: int = 200, seed: int = 0, level: fl
     out = jaxdrum.run_batched(sim, Inputs(**base), chunk_size=n_draws)
     ok = out["status"] == 0
     az = out["azimuthal"]
-    y = np.asarray(jaxdrum.axial_profile(z[None, :], az["y_mid"][ok, None], az["y_end"][ok, None],
-                                         base["radius"][ok, None], base["length"][ok, None]))
+    y = np.asarray(
+        jaxdrum.axial_profile(
+            z[None, :], az["y_mid"][ok, None], az["y_end"][ok, None], base["radius"][ok, None], base["length"][ok, None]
+        )
+    )
     q = (1 - level) / 2
     lo, med, hi = np.quantile(y, [q, 0.5, 1 - q], axis=0)
     return lo, med, hi

@@ -43,7 +43,13 @@ from jaxdrum._validate import SCENE_KEY
 
 from ._params import FITTABLE, canonical_parameter, to_unconstrained
 from ._profile import (
-    AzimuthalProfile, Profile, ProfileError, check_azimuthal_profile, check_profile, read_azimuthal_profile, read_profile,
+    AzimuthalProfile,
+    Profile,
+    ProfileError,
+    check_azimuthal_profile,
+    check_profile,
+    read_azimuthal_profile,
+    read_profile,
 )
 
 FIT_KEYS = ("parameters", "max_iterations")
@@ -119,21 +125,27 @@ class Calibration:
     def has_azimuthal(self) -> bool:
         return any(e.azimuthal is not None for e in self.experiments)
 
-    def with_profiles(self, ys) -> "Calibration":
+    def with_profiles(self, ys) -> Calibration:
         """The same calibration with new heights y (m) for each experiment's axial points (None
         for an experiment without an axial profile)."""
-        exps = tuple(e if y is None else dataclasses.replace(e, profile=e.profile.with_y(y))
-                     for e, y in zip(self.experiments, ys, strict=True))
+        exps = tuple(
+            e if y is None else dataclasses.replace(e, profile=e.profile.with_y(y))
+            for e, y in zip(self.experiments, ys, strict=True)
+        )
         return dataclasses.replace(self, experiments=exps)
 
-    def with_azimuthal(self, points) -> "Calibration":
+    def with_azimuthal(self, points) -> Calibration:
         """The same calibration with new cross-section points, one (n, 2) array of (x, y) (m) per
         experiment (None for an experiment without a cross-section)."""
-        exps = tuple(e if xy is None else dataclasses.replace(e, azimuthal=e.azimuthal.with_points(np.asarray(xy)[:, 0], np.asarray(xy)[:, 1]))
-                     for e, xy in zip(self.experiments, points, strict=True))
+        exps = tuple(
+            e
+            if xy is None
+            else dataclasses.replace(e, azimuthal=e.azimuthal.with_points(np.asarray(xy)[:, 0], np.asarray(xy)[:, 1]))
+            for e, xy in zip(self.experiments, points, strict=True)
+        )
         return dataclasses.replace(self, experiments=exps)
 
-    def with_start(self, **start) -> "Calibration":
+    def with_start(self, **start) -> Calibration:
         """The same calibration from other starting guesses (SI units, by field name or alias)."""
         s = self.start.copy()
         for k, v in start.items():
@@ -157,7 +169,9 @@ def _parse_fit(table) -> tuple[tuple[str, ...], int]:
         if key not in FIT_KEYS:
             raise InputError(f"fit.{key}: unknown key{_suggest(key, FIT_KEYS)}; valid keys: {', '.join(FIT_KEYS)}")
     if "parameters" not in table:
-        raise InputError("fit.parameters: missing; give the inputs to fit, e.g. parameters = [\"granular_viscosity\", \"friction\"]")
+        raise InputError(
+            'fit.parameters: missing; give the inputs to fit, e.g. parameters = ["granular_viscosity", "friction"]'
+        )
     names = table["parameters"]
     if isinstance(names, str):
         names = [names]
@@ -180,7 +194,9 @@ def _experiment_name(i: int, table: dict, profile) -> str:
     if name is None:
         name = Path(profile).stem if isinstance(profile, str) else f"experiment{i}"
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", name):
-        raise InputError(f"experiment[{i}].name = {name!r}: must be 1-64 letters, digits, '_', '-' or '.' (it names the figure file)")
+        raise InputError(
+            f"experiment[{i}].name = {name!r}: must be 1-64 letters, digits, '_', '-' or '.' (it names the figure file)"
+        )
     return name
 
 
@@ -204,18 +220,28 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
     Raises ``InputError`` (one line) on any problem.
     """
     if "sweep" in data:
-        raise InputError("[sweep]: a calibration file takes no sweep; give one [[experiment]] table per measured profile instead")
+        raise InputError(
+            "[sweep]: a calibration file takes no sweep; give one [[experiment]] table per measured profile instead"
+        )
     if isinstance(data.get("simulate"), dict) and "sensitivities" in data["simulate"]:
-        raise InputError("simulate.sensitivities: not used by a calibration (standard errors are reported instead); remove it")
+        raise InputError(
+            "simulate.sensitivities: not used by a calibration (standard errors are reported instead); remove it"
+        )
     for key in ("effects", "axial_points", "chunk_size"):  # the fit solves the surface and Eq. [2] at the measured z
         if isinstance(data.get("simulate"), dict) and key in data["simulate"]:
-            raise InputError(f"simulate.{key}: not used by a calibration (the fit evaluates the azimuthal solve and "
-                             "Eq. [2] at the measured points, all experiments in one batch); remove it")
+            raise InputError(
+                f"simulate.{key}: not used by a calibration (the fit evaluates the azimuthal solve and "
+                "Eq. [2] at the measured points, all experiments in one batch); remove it"
+            )
     scene = jaxdrum.parse_scene(data, source=source, extra_tables=("fit", "experiment"))
     if "fit" not in data:
-        raise InputError("[fit]: missing; a calibration file needs [fit] parameters = [...] and one [[experiment]] per measured profile")
+        raise InputError(
+            "[fit]: missing; a calibration file needs [fit] parameters = [...] and one [[experiment]] per measured profile"
+        )
     if "experiment" not in data:
-        raise InputError("[[experiment]]: missing; give one [[experiment]] table (with profile = \"file.csv\") per measured profile")
+        raise InputError(
+            '[[experiment]]: missing; give one [[experiment]] table (with profile = "file.csv") per measured profile'
+        )
     fields, max_it = _parse_fit(scene.extra["fit"])
     tables = scene.extra["experiment"]
     if isinstance(tables, dict):
@@ -236,7 +262,9 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         where = f"experiment[{i}]"
         for key in table:
             if key not in EXPERIMENT_KEYS:
-                raise InputError(f"{where}.{key}: unknown key{_suggest(key, EXPERIMENT_KEYS)}; valid keys: {', '.join(EXPERIMENT_KEYS)}")
+                raise InputError(
+                    f"{where}.{key}: unknown key{_suggest(key, EXPERIMENT_KEYS)}; valid keys: {', '.join(EXPERIMENT_KEYS)}"
+                )
             if key in fitted_keys:
                 what = "speed" if key in _SPEED_KEYS else key
                 raise InputError(
@@ -244,18 +272,22 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
                 )
         if "profile" not in table and "azimuthal_profile" not in table:
             raise InputError(
-                f"{where}.profile: missing; give the measured axial profile CSV, e.g. profile = \"exp{i}.csv\", "
-                f"and/or a cross-section, azimuthal_profile = \"xs{i}.csv\""
+                f'{where}.profile: missing; give the measured axial profile CSV, e.g. profile = "exp{i}.csv", '
+                f'and/or a cross-section, azimuthal_profile = "xs{i}.csv"'
             )
         prof = table.get("profile")
         if prof is not None and not isinstance(prof, (str, Profile)):
             raise InputError(f"{where}.profile = {prof!r}: must be a file name (relative to the calibration file)")
         az = table.get("azimuthal_profile")
         if az is not None and not isinstance(az, (str, AzimuthalProfile)):
-            raise InputError(f"{where}.azimuthal_profile = {az!r}: must be a file name (relative to the calibration file)")
+            raise InputError(
+                f"{where}.azimuthal_profile = {az!r}: must be a file name (relative to the calibration file)"
+            )
         name = _experiment_name(i, table, prof if prof is not None else az)
         if name in names:
-            raise InputError(f"{where}.name = {name!r}: repeats the name of experiment[{names[name]}]; give each experiment its own name")
+            raise InputError(
+                f"{where}.name = {name!r}: repeats the name of experiment[{names[name]}]; give each experiment its own name"
+            )
         names[name] = i
         values = {t: dict(kv) for t, kv in base.items()}
         if any(k in table for k in _SPEED_KEYS):
@@ -276,15 +308,21 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         azimuthal = _load(az, base_dir, read_azimuthal_profile)
         if azimuthal is not None:
             check_azimuthal_profile(azimuthal, float(inputs.radius), len(fields))
-        experiments.append(Experiment(name, inputs, None if "speed" in fields or frac is None else float(frac), profile, azimuthal))
+        experiments.append(
+            Experiment(name, inputs, None if "speed" in fields or frac is None else float(frac), profile, azimuthal)
+        )
     weighted = [all(p.sigma is not None for p in e.profiles) for e in experiments]
     partly = [e.name for e in experiments if len({p.sigma is None for p in e.profiles}) > 1]
     if partly:
-        raise InputError(f"sigma: given for one profile of {partly[0]} but not for the other; give a sigma column in every profile or in none")
+        raise InputError(
+            f"sigma: given for one profile of {partly[0]} but not for the other; give a sigma column in every profile or in none"
+        )
     if any(weighted) and not all(weighted):
         with_s = ", ".join(e.name for e, w in zip(experiments, weighted) if w)
         without = ", ".join(e.name for e, w in zip(experiments, weighted) if not w)
-        raise InputError(f"sigma: given for {with_s} but not for {without}; give a sigma column in every profile or in none")
+        raise InputError(
+            f"sigma: given for {with_s} but not for {without}; give a sigma column in every profile or in none"
+        )
     n_total = sum(e.n_points for e in experiments)
     if not weighted[0] and n_total <= len(fields):
         raise InputError(

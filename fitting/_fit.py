@@ -111,31 +111,47 @@ class FitResult:
             x = self.inputs(i)
             diameter = float(x.particle_diameter)
             rms = {}
-            for kind, res in (("axial", self.residuals[i]), ("azimuthal", self.azimuthal_residuals[i] if self.azimuthal_residuals else None)):
+            for kind, res in (
+                ("axial", self.residuals[i]),
+                ("azimuthal", self.azimuthal_residuals[i] if self.azimuthal_residuals else None),
+            ):
                 if res is not None:
                     v = float(np.sqrt(np.mean(res**2)))
                     rms[kind] = {"m": num(v), "particle_diameters": num(v / diameter)}
             chou = None
             if e.profile is not None:
                 z = e.profile.z
-                y_c, a_z = (float(v) for v in jaxdrum.fit_chou_lee(z, e.profile.y, float(x.length),
-                                                                  None if e.profile.sigma is None else 1.0 / e.profile.sigma**2))
+                y_c, a_z = (
+                    float(v)
+                    for v in jaxdrum.fit_chou_lee(
+                        z, e.profile.y, float(x.length), None if e.profile.sigma is None else 1.0 / e.profile.sigma**2
+                    )
+                )
                 chou = {"y_c": y_c, "alpha_z": a_z}
-            exps.append({
-                "name": e.name, "profile": None if e.profile is None else e.profile.source,
-                "n_points": 0 if e.profile is None else e.profile.n,
-                "azimuthal_profile": None if e.azimuthal is None else e.azimuthal.source,
-                "n_azimuthal_points": 0 if e.azimuthal is None else e.azimuthal.n,
-                "speed": float(x.speed), "critical_speed_fraction": e.critical_speed_fraction, "fill": float(x.fill),
-                "radius": float(x.radius), "length": float(x.length),
-                "Lambda": {"value": num(self.Lambda[i]), "stderr": num(self.Lambda_stderr[i])},
-                "y_mid": {"value": num(self.y_mid[i]), "stderr": num(self.y_mid_stderr[i])},
-                "y_end": {"value": num(self.y_end[i]), "stderr": num(self.y_end_stderr[i])},
-                "V_disp": num(jaxdrum.V_disp(self.y_mid[i], self.y_end[i], float(x.radius), float(x.length))),
-                "rms_residual": None if self.residuals[i] is None else num(np.sqrt(np.mean(self.residuals[i] ** 2))),
-                "rms_residual_by_profile": rms, "particle_diameter": diameter,
-                "chou_lee_fit_to_data": chou,
-            })
+            exps.append(
+                {
+                    "name": e.name,
+                    "profile": None if e.profile is None else e.profile.source,
+                    "n_points": 0 if e.profile is None else e.profile.n,
+                    "azimuthal_profile": None if e.azimuthal is None else e.azimuthal.source,
+                    "n_azimuthal_points": 0 if e.azimuthal is None else e.azimuthal.n,
+                    "speed": float(x.speed),
+                    "critical_speed_fraction": e.critical_speed_fraction,
+                    "fill": float(x.fill),
+                    "radius": float(x.radius),
+                    "length": float(x.length),
+                    "Lambda": {"value": num(self.Lambda[i]), "stderr": num(self.Lambda_stderr[i])},
+                    "y_mid": {"value": num(self.y_mid[i]), "stderr": num(self.y_mid_stderr[i])},
+                    "y_end": {"value": num(self.y_end[i]), "stderr": num(self.y_end_stderr[i])},
+                    "V_disp": num(jaxdrum.V_disp(self.y_mid[i], self.y_end[i], float(x.radius), float(x.length))),
+                    "rms_residual": None
+                    if self.residuals[i] is None
+                    else num(np.sqrt(np.mean(self.residuals[i] ** 2))),
+                    "rms_residual_by_profile": rms,
+                    "particle_diameter": diameter,
+                    "chou_lee_fit_to_data": chou,
+                }
+            )
         return {
             "calibration": cal.source,
             "parameters": {
@@ -153,7 +169,9 @@ class FitResult:
             "message": self.message,
             "warnings": list(self.warnings),
             "lambda_only_bounded": self.lambda_bounded,
-            "noise": "sigma column of the profiles" if cal.weighted else "estimated from the residuals (no sigma column)",
+            "noise": "sigma column of the profiles"
+            if cal.weighted
+            else "estimated from the residuals (no sigma column)",
             "residual_variance": unc.residual_variance,
             "chi2": 2 * self.loss if cal.weighted else None,
             "dof": unc.dof,
@@ -190,7 +208,10 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
     if progress is True:
         from tqdm.auto import tqdm
 
-        bar, own_bar = tqdm(desc="jaxdrum fit", unit="it", leave=False, disable=None), True  # off when stderr is no terminal
+        bar, own_bar = (
+            tqdm(desc="jaxdrum fit", unit="it", leave=False, disable=None),
+            True,
+        )  # off when stderr is no terminal
         bar.set_postfix_str("compiling the objective (cached after the first run)")
     elif progress not in (False, None):
         bar = progress
@@ -202,9 +223,13 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
     ev = res.evaluation
     if not ev.ok:
         bad = [e.name for e, s in zip(cal.experiments, ev.out["status"]) if s != 0]
-        names = ", ".join(f"{n} ({jaxdrum.STATUS_NAMES.get(int(s), s)})" for n, s in zip(bad, ev.out["status"][ev.out["status"] != 0]))
+        names = ", ".join(
+            f"{n} ({jaxdrum.STATUS_NAMES.get(int(s), s)})" for n, s in zip(bad, ev.out["status"][ev.out["status"] != 0])
+        )
         where = f"{cal.source}: " if cal.source else ""
-        raise InputError(f"{where}the surface solve fails at the starting guess for experiment {names}; change the starting guesses")
+        raise InputError(
+            f"{where}the surface solve fails at the starting guess for experiment {names}; change the starting guesses"
+        )
     m = mask(cal).ravel()
     J = ev.out["J"][m]
     r = ev.out["r"][m]
@@ -223,7 +248,8 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
         if min(p_hi, p_lo) < 1e-3:
             warnings.append(
                 f"chi^2 = {chi2:.4g} for {unc.dof} degrees of freedom (chi^2 / dof = {chi2 / unc.dof:.3g}): the sigma column "
-                f"{'underestimates' if p_hi < p_lo else 'overestimates'} the scatter about the model, or the model does not fit; standard errors assume the sigmas are right"
+                f"{'underestimates' if p_hi < p_lo else 'overestimates'} the scatter about the model, or the model does not fit; "
+                "standard errors assume the sigmas are right"
             )
     residuals, az_residuals = _split_residuals(cal, r)
     bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc, feats[:, _F["Lambda"]])
@@ -239,15 +265,36 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
                 m_[j, :] = np.nan
                 m_[:, j] = np.nan
     return FitResult(
-        calibration=cal, parameters=fields, value=value, stderr=unc.stderr, start=np.asarray(cal.start, float),
-        uncertainty=unc, Lambda=feats[:, _F["Lambda"]], Lambda_stderr=se["Lambda"],
-        y_mid=feats[:, _F["y_mid"]], y_mid_stderr=se["y_mid"], y_end=feats[:, _F["y_end"]], y_end_stderr=se["y_end"],
-        residuals=residuals, azimuthal_residuals=az_residuals,
-        lambda_bounded={"parameter": bounded["fields"][0], "lower_factor": bounded["lower_factor"]} if bounded["warning"] else None, inflection_distance=feats[:, _F["inflection_distance"]],
-        tier=feats[:, _F["tier"]].astype(int), loss=ev.loss, loss_history=res.history, converged=res.converged,
-        message=res.message, iterations=res.lbfgs_iterations + res.lm_iterations, lbfgs_iterations=res.lbfgs_iterations,
-        lm_iterations=res.lm_iterations, evaluations=res.evaluations, warnings=warnings,
-        elapsed_s=time.perf_counter() - t0, u=res.u,
+        calibration=cal,
+        parameters=fields,
+        value=value,
+        stderr=unc.stderr,
+        start=np.asarray(cal.start, float),
+        uncertainty=unc,
+        Lambda=feats[:, _F["Lambda"]],
+        Lambda_stderr=se["Lambda"],
+        y_mid=feats[:, _F["y_mid"]],
+        y_mid_stderr=se["y_mid"],
+        y_end=feats[:, _F["y_end"]],
+        y_end_stderr=se["y_end"],
+        residuals=residuals,
+        azimuthal_residuals=az_residuals,
+        lambda_bounded={"parameter": bounded["fields"][0], "lower_factor": bounded["lower_factor"]}
+        if bounded["warning"]
+        else None,
+        inflection_distance=feats[:, _F["inflection_distance"]],
+        tier=feats[:, _F["tier"]].astype(int),
+        loss=ev.loss,
+        loss_history=res.history,
+        converged=res.converged,
+        message=res.message,
+        iterations=res.lbfgs_iterations + res.lm_iterations,
+        lbfgs_iterations=res.lbfgs_iterations,
+        lm_iterations=res.lm_iterations,
+        evaluations=res.evaluations,
+        warnings=warnings,
+        elapsed_s=time.perf_counter() - t0,
+        u=res.u,
     )
 
 
@@ -346,7 +393,9 @@ def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc, Lambda) -> dic
     else:
         bound = "no lower bound on Lambda either, within a factor 1e4 of the fit"
     out.update(
-        flat=list(range(len(cal.experiments))), fields=[f], lower_factor=lower,
+        flat=list(range(len(cal.experiments))),
+        fields=[f],
+        lower_factor=lower,
         warning=(
             f"Lambda is only bounded (from below), not measured: the profiles of {names} hardly tell the surface from the flat limit "
             f"Lambda -> infinity, where the surface tends to a straight chord at slope mu (raising Lambda {FLAT_FACTOR:g}-fold changes "

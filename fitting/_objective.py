@@ -155,6 +155,7 @@ def _features(u, data: ProblemData, fields, settings):
 def model_curves(feats, settings: SolverSettings, n_points: int = CURVE_POINTS):
     """The model's free surface of each experiment, (E, n_points, 2) (m, origin on the axis),
     from the features (differentiable in them)."""
+
     def one(f):
         tier = jnp.round(jax.lax.stop_gradient(f[7])).astype(jnp.int32)
         return f[2] * jaxdrum.differentiable_curve(f[5], f[4], f[6], tier, n_points, settings)
@@ -200,7 +201,7 @@ def _evaluate(u, data: ProblemData, fields, settings):
     return {"r": r, "J": J, "grad": grad, "features": feats, "J_features": J_feat, "status": status}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def compiled_objective(fields: tuple[str, ...], settings: SolverSettings = SolverSettings()):
     """``evaluate(u, data) -> dict`` for these fitted fields: jit(vmap over experiments), cached.
 
@@ -210,7 +211,7 @@ def compiled_objective(fields: tuple[str, ...], settings: SolverSettings = Solve
     return jax.jit(functools.partial(_evaluate, fields=fields, settings=settings))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def compiled_loss(fields: tuple[str, ...], settings: SolverSettings = SolverSettings()):
     """``loss(U, data) -> (K,)``: 0.5 |r|^2 at K parameter vectors U (K, p), vmapped (for maps of
     the loss landscape, e.g. the eta-omega valley); NaN where a solve fails."""

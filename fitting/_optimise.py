@@ -93,7 +93,7 @@ def _host_value_and_grad(u, scale):
     return np.float64(ev.loss / s), (ev.out["grad"] / s).astype(np.float64)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lbfgs(p: int, memory_size: int = 10):
     """(init, step) of optax L-BFGS for p parameters; the objective is the active recorder."""
     opt = optax.lbfgs(

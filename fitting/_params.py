@@ -40,9 +40,11 @@ FITTABLE: dict[str, tuple[float, float | None, str]] = {
 def canonical_parameter(name: str, where: str = "fit.parameters") -> str:
     """Input field for a fitted-parameter name (field or alias such as ``eta``, ``mu``, ``omega``)."""
     if not isinstance(name, str):
-        raise InputError(f"{where}: {name!r} is not a name; give input names such as \"granular_viscosity\"")
+        raise InputError(f'{where}: {name!r} is not a name; give input names such as "granular_viscosity"')
     if name == "critical_speed_fraction":
-        raise InputError(f"{where}: \"critical_speed_fraction\" cannot be fitted (it is a setting of each experiment); fit \"speed\" (rad/s) instead")
+        raise InputError(
+            f'{where}: "critical_speed_fraction" cannot be fitted (it is a setting of each experiment); fit "speed" (rad/s) instead'
+        )
     try:
         field = jaxdrum.canonical_input(name)
     except ValueError as err:
@@ -60,7 +62,9 @@ def to_unconstrained(field: str, value: float) -> float:
     v = float(value)
     if hi is None:
         if not v > lo:
-            raise InputError(f"starting guess {field} = {v!r}: must be > {lo:g} to be fitted (it is fitted as a logarithm)")
+            raise InputError(
+                f"starting guess {field} = {v!r}: must be > {lo:g} to be fitted (it is fitted as a logarithm)"
+            )
         return math.log(v)
     if not lo < v < hi:
         hi_s = "sqrt(3)" if hi == MU_MAX else f"{hi:g}"

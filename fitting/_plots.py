@@ -16,7 +16,11 @@ import jaxdrum
 def _title(result, i: int) -> str:
     e = result.calibration.experiments[i]
     x = result.inputs(i)
-    speed = (f"{e.critical_speed_fraction:.0%} of critical" if e.critical_speed_fraction is not None else f"omega = {float(x.speed):.3g} rad/s")
+    speed = (
+        f"{e.critical_speed_fraction:.0%} of critical"
+        if e.critical_speed_fraction is not None
+        else f"omega = {float(x.speed):.3g} rad/s"
+    )
     return f"{e.name}: {speed}, fill {float(x.fill):.2f}"
 
 
@@ -39,20 +43,40 @@ def _plot_azimuthal(result, i: int, ax, axr):
     x = result.inputs(i)
     R = float(x.radius)
     p = e.azimuthal
-    curve = R * np.asarray(jaxdrum.surface_curve_at(result.inflection_distance[i], result.Lambda[i], float(x.friction),
-                                                    int(result.tier[i]), 201, result.calibration.settings))
+    curve = R * np.asarray(
+        jaxdrum.surface_curve_at(
+            result.inflection_distance[i],
+            result.Lambda[i],
+            float(x.friction),
+            int(result.tier[i]),
+            201,
+            result.calibration.settings,
+        )
+    )
     th = np.linspace(0.0, 2.0 * np.pi, 361)
     ax.plot(R * np.cos(th) * 100, R * np.sin(th) * 100, color="0.5", lw=1, label="drum shell")
     if p.sigma is None:
         ax.plot(p.x * 100, p.y * 100, "o", ms=3, color="0.25", label="measured cross-section")
     else:
-        ax.errorbar(p.x * 100, p.y * 100, yerr=p.sigma * 100, fmt="o", ms=3, color="0.25", ecolor="0.6",
-                    label="measured cross-section (±sigma)")
-    ax.plot(curve[:, 0] * 100, curve[:, 1] * 100, color="crimson", lw=2,
-            label=f"fitted surface (Eq. [3]), $\Lambda$ = {result.Lambda[i]:.4g}")
+        ax.errorbar(
+            p.x * 100,
+            p.y * 100,
+            yerr=p.sigma * 100,
+            fmt="o",
+            ms=3,
+            color="0.25",
+            ecolor="0.6",
+            label="measured cross-section (±sigma)",
+        )
+    ax.plot(
+        curve[:, 0] * 100,
+        curve[:, 1] * 100,
+        color="crimson",
+        lw=2,
+        label=rf"fitted surface (Eq. [3]), $\Lambda$ = {result.Lambda[i]:.4g}",
+    )
     mid = curve[len(curve) // 2]  # the samples run toe -> inflection point -> shoulder
-    ax.plot([mid[0] * 100], [mid[1] * 100], "D",
-            color="crimson", ms=5, label="inflection point")
+    ax.plot([mid[0] * 100], [mid[1] * 100], "D", color="crimson", ms=5, label="inflection point")
     ax.set_aspect("equal")
     ax.set_xlabel("horizontal position x (cm), from the drum axis")
     ax.set_ylabel("height y (cm) above the drum axis")
@@ -79,7 +103,9 @@ def _plot_axial(result, i: int, ax, axr):
     if s is None:
         ax.plot(z * 100, y * 100, "o", ms=3.5, color="0.25", label="measured")
     else:
-        ax.errorbar(z * 100, y * 100, yerr=s * 100, fmt="o", ms=3.5, color="0.25", ecolor="0.6", label="measured (±sigma)")
+        ax.errorbar(
+            z * 100, y * 100, yerr=s * 100, fmt="o", ms=3.5, color="0.25", ecolor="0.6", label="measured (±sigma)"
+        )
     ax.plot(zz * 100, y2 * 100, color="crimson", lw=2, label=f"fitted Eq. [2], $\\Lambda$ = {result.Lambda[i]:.4g}")
     ax.plot(zz * 100, y1 * 100, "--", color="navy", lw=1.5, label=f"Chou-Lee Eq. [1] fit: $\\alpha_z$ = {a_z:.3g} 1/m")
     ax.set_ylabel("surface height y (cm)\nabove the drum bottom")
@@ -92,6 +118,6 @@ def _plot_axial(result, i: int, ax, axr):
     axr.set_ylabel("model - data\n(mm)")
 
 
-def fit_figures(result) -> dict[str, "plt.Figure"]:
+def fit_figures(result) -> dict[str, plt.Figure]:
     """One figure per experiment, by file name (``<experiment name>.png``)."""
     return {f"{e.name}.png": plot_experiment(result, i) for i, e in enumerate(result.calibration.experiments)}

@@ -63,7 +63,7 @@ class Profile:
     def n(self) -> int:
         return int(self.z.shape[0])
 
-    def with_y(self, y) -> "Profile":
+    def with_y(self, y) -> Profile:
         """The same points with new heights (m), e.g. another noise realisation."""
         return dataclasses.replace(self, y=np.asarray(y, np.float64).copy())
 
@@ -89,7 +89,7 @@ class AzimuthalProfile:
     def n(self) -> int:
         return int(self.x.shape[0])
 
-    def with_points(self, x, y) -> "AzimuthalProfile":
+    def with_points(self, x, y) -> AzimuthalProfile:
         """The same profile with new points (m), e.g. another noise realisation."""
         return dataclasses.replace(self, x=np.asarray(x, np.float64).copy(), y=np.asarray(y, np.float64).copy())
 
@@ -149,7 +149,9 @@ def _read_columns(path, first: str, kind: str):
                 )
             continue
         if len(cells) != len(header):
-            raise ProfileError(f"{_where(p, lineno)}: expected {len(header)} cells ({', '.join(header)}), got {len(cells)}")
+            raise ProfileError(
+                f"{_where(p, lineno)}: expected {len(header)} cells ({', '.join(header)}), got {len(cells)}"
+            )
         a.append(_parse_float(cells[idx[first]], p, lineno, first))
         y.append(_parse_float(cells[idx["y"]], p, lineno, "y"))
         if "sigma" in idx:
@@ -159,7 +161,9 @@ def _read_columns(path, first: str, kind: str):
             s.append(v)
         lines.append(lineno)
     if header is None:
-        raise ProfileError(f"{p}: empty {kind}profile: no header line (expected columns {first}, y and optionally sigma)")
+        raise ProfileError(
+            f"{p}: empty {kind}profile: no header line (expected columns {first}, y and optionally sigma)"
+        )
     sigma = np.asarray(s, np.float64) if "sigma" in idx else None
     return np.asarray(a, np.float64), np.asarray(y, np.float64), sigma, tuple(lines), str(p)
 
@@ -194,10 +198,13 @@ def check_profile(profile: Profile, radius: float, length: float, n_parameters: 
     for i in range(profile.n):
         zi, yi = float(profile.z[i]), float(profile.y[i])
         if not 0.0 <= zi <= length:
-            raise ProfileError(f"{_where(src, lines[i])}: z = {zi!r} m is outside the drum, valid range is [0, L = {length:g} m]")
+            raise ProfileError(
+                f"{_where(src, lines[i])}: z = {zi!r} m is outside the drum, valid range is [0, L = {length:g} m]"
+            )
         if not 0.0 <= yi <= 2.0 * radius:
             raise ProfileError(
-                f"{_where(src, lines[i])}: y = {yi!r} m is outside the drum, valid range is [0, 2 R = {2 * radius:g} m] (heights in metres above the drum bottom)"
+                f"{_where(src, lines[i])}: y = {yi!r} m is outside the drum, valid range is [0, 2 R = {2 * radius:g} m] "
+                "(heights in metres above the drum bottom)"
             )
         if zi in seen:
             raise ProfileError(f"{_where(src, lines[i])}: duplicate z = {zi!r} m (also on line {seen[zi]})")
@@ -225,7 +232,9 @@ def check_azimuthal_profile(profile: AzimuthalProfile, radius: float, n_paramete
                 f"{r:.6g} m exceeds R = {radius:g} m (azimuthal profiles are in metres, origin on the drum axis)"
             )
         if (xi, yi) in seen:
-            raise ProfileError(f"{_where(src, lines[i])}: duplicate point ({xi!r}, {yi!r}) m (also on line {seen[(xi, yi)]})")
+            raise ProfileError(
+                f"{_where(src, lines[i])}: duplicate point ({xi!r}, {yi!r}) m (also on line {seen[(xi, yi)]})"
+            )
         seen[(xi, yi)] = lines[i]
     span = float(np.max(profile.x) - np.min(profile.x))
     if span < 0.5 * radius:

@@ -19,23 +19,32 @@ from ._objective import FEATURES, compiled_objective, pack
 from ._params import to_unconstrained
 
 
-def model_heights(inputs: list[Inputs], z: list[np.ndarray], settings: SolverSettings = SolverSettings()) -> list[np.ndarray]:
+def model_heights(
+    inputs: list[Inputs], z: list[np.ndarray], settings: SolverSettings = SolverSettings()
+) -> list[np.ndarray]:
     """Eq. [2] heights y(z) above the drum bottom (m) of each case (``Inputs`` of scalars, SI units)
     at its axial positions z (m), from one vmapped compiled solve (``jaxdrum.compiled_simulator``)."""
     batch = Inputs(**{f: np.array([float(getattr(x, f)) for x in inputs]) for f in jaxdrum.INPUT_FIELDS})
     sim = jaxdrum.compiled_simulator(("azimuthal",), (), settings, 101, True)
     out = jax.device_get(sim(batch))
     if np.any(out["status"] != 0):
-        raise ValueError(f"model_heights: the surface solve failed for cases {np.flatnonzero(out['status'] != 0).tolist()}")
+        raise ValueError(
+            f"model_heights: the surface solve failed for cases {np.flatnonzero(out['status'] != 0).tolist()}"
+        )
     az = out["azimuthal"]
     return [
-        np.asarray(jaxdrum.axial_profile(np.asarray(zi, float), az["y_mid"][i], az["y_end"][i], float(x.radius), float(x.length)))
+        np.asarray(
+            jaxdrum.axial_profile(
+                np.asarray(zi, float), az["y_mid"][i], az["y_end"][i], float(x.radius), float(x.length)
+            )
+        )
         for i, (x, zi) in enumerate(zip(inputs, z))
     ]
 
 
-def synthetic_heights(inputs: list[Inputs], z: list[np.ndarray], noise: float, seed: int,
-                      settings: SolverSettings = SolverSettings()) -> list[np.ndarray]:
+def synthetic_heights(
+    inputs: list[Inputs], z: list[np.ndarray], noise: float, seed: int, settings: SolverSettings = SolverSettings()
+) -> list[np.ndarray]:
     """``model_heights`` plus independent Gaussian noise of standard deviation ``noise`` (m),
     from ``numpy.random.default_rng(seed)``."""
     rng = np.random.default_rng(seed)
@@ -60,13 +69,20 @@ def predict(calibration: Calibration, values: dict[str, float] | None = None) ->
     feats = np.asarray(out["features"])
     i = {n: k for k, n in enumerate(FEATURES)}
     return [
-        None if e.profile is None else
-        np.asarray(jaxdrum.axial_profile(e.profile.z, feats[j, i["y_mid"]], feats[j, i["y_end"]], feats[j, i["radius"]], feats[j, i["length"]]))
+        None
+        if e.profile is None
+        else np.asarray(
+            jaxdrum.axial_profile(
+                e.profile.z, feats[j, i["y_mid"]], feats[j, i["y_end"]], feats[j, i["radius"]], feats[j, i["length"]]
+            )
+        )
         for j, e in enumerate(cal.experiments)
     ]
 
 
-def model_cross_sections(inputs: list[Inputs], settings: SolverSettings = SolverSettings(), n_dense: int = 4001) -> list[np.ndarray]:
+def model_cross_sections(
+    inputs: list[Inputs], settings: SolverSettings = SolverSettings(), n_dense: int = 4001
+) -> list[np.ndarray]:
     """The model's free surface of each case (``Inputs`` of scalars, SI units), densely sampled
     from toe to shoulder: (n_dense, 2) points (x, y) in metres, origin on the drum axis, from one
     vmapped compiled solve and ``jaxdrum.surface_curve_at`` with the tier that solved each case."""
@@ -74,14 +90,18 @@ def model_cross_sections(inputs: list[Inputs], settings: SolverSettings = Solver
     sim = jaxdrum.compiled_simulator(("azimuthal",), (), settings, 101, True)
     out = jax.device_get(sim(batch))
     if np.any(out["status"] != 0):
-        raise ValueError(f"model_cross_sections: the surface solve failed for cases {np.flatnonzero(out['status'] != 0).tolist()}")
+        raise ValueError(
+            f"model_cross_sections: the surface solve failed for cases {np.flatnonzero(out['status'] != 0).tolist()}"
+        )
     az = out["azimuthal"]
     curves = []
     for i, x in enumerate(inputs):
         R = float(x.radius)
         # the inflection point is d (-sin theta, cos theta) with |theta| < pi / 2: d has the sign of y_mid
         d = math.copysign(math.hypot(float(az["x_mid"][i]), float(az["y_mid"][i])), float(az["y_mid"][i])) / R
-        c = jaxdrum.surface_curve_at(d, float(out["Lambda"][i]), float(x.friction), int(az["solver_tier"][i]), n_dense, settings)
+        c = jaxdrum.surface_curve_at(
+            d, float(out["Lambda"][i]), float(x.friction), int(az["solver_tier"][i]), n_dense, settings
+        )
         curves.append(R * np.asarray(c))
     return curves
 

@@ -28,7 +28,7 @@ from ._params import MU_MAX
 PAPER_TABLE1 = {"y_mid": -0.0192, "y_end": 0.1634}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _features(settings: SolverSettings):
     def f(u, inputs):
         x = inputs.replace(granular_viscosity=jnp.exp(u[0]), friction=MU_MAX * jax.nn.sigmoid(u[1]))
@@ -69,8 +69,12 @@ class TargetResult:
 
 
 def paper_target_eta(
-    y_mid: float = PAPER_TABLE1["y_mid"], y_end: float = PAPER_TABLE1["y_end"], mu: float = 0.4,
-    inputs: Inputs | None = None, eta0: float | None = None, settings: SolverSettings = SolverSettings(),
+    y_mid: float = PAPER_TABLE1["y_mid"],
+    y_end: float = PAPER_TABLE1["y_end"],
+    mu: float = 0.4,
+    inputs: Inputs | None = None,
+    eta0: float | None = None,
+    settings: SolverSettings = SolverSettings(),
 ) -> TargetResult:
     """Which eta (Pa s) reproduces the heights y_mid, y_end (m) of the axial model's features,
     with friction fixed at ``mu``, for ``inputs`` (default Table I)? See the module docstring."""
@@ -89,7 +93,14 @@ def paper_target_eta(
             y, J, status, lam = jax.device_get(fn(jnp.asarray(full), x))
             r = (np.asarray(y) - target)[select]
             Jr = np.asarray(J)[select][:, : (2 if free else 1)]
-            return {"r": r, "J": Jr, "grad": Jr.T @ r, "status": np.atleast_1d(status), "Lambda": lam, "y": np.asarray(y)}
+            return {
+                "r": r,
+                "J": Jr,
+                "grad": Jr.T @ r,
+                "status": np.atleast_1d(status),
+                "Lambda": lam,
+                "y": np.asarray(y),
+            }
 
         u0 = np.array([math.log(eta0), logit_mu]) if free else np.array([math.log(eta0)])
         res = least_squares(evaluate, None, u0, max_iterations=60)
@@ -104,10 +115,15 @@ def paper_target_eta(
     u_free, _ = solve([0, 1], True, exact=True)
     ev = res_both.evaluation.out
     return TargetResult(
-        eta=math.exp(u_both[0]), y_mid=float(ev["y"][0]), y_end=float(ev["y"][1]), Lambda=float(ev["Lambda"]),
+        eta=math.exp(u_both[0]),
+        y_mid=float(ev["y"][0]),
+        y_end=float(ev["y"][1]),
+        Lambda=float(ev["Lambda"]),
         eta_y_mid=None if u_mid is None else math.exp(u_mid[0]),
         eta_y_end=None if u_end is None else math.exp(u_end[0]),
         eta_free=None if u_free is None else math.exp(u_free[0]),
         mu_free=None if u_free is None else MU_MAX / (1 + math.exp(-u_free[1])),
-        mu=mu, target={"y_mid": y_mid, "y_end": y_end}, converged=all_ok,
+        mu=mu,
+        target={"y_mid": y_mid, "y_end": y_end},
+        converged=all_ok,
     )

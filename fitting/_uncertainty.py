@@ -28,9 +28,20 @@ from ._params import dphysical_du, physical_numpy
 CORRELATION_WARN = 0.99
 NULL_WEIGHT = 0.1
 
-_SHORT = {"granular_viscosity": "eta", "friction": "mu", "speed": "omega", "layer_depth": "h0",
-          "particle_density": "rho", "solids_fraction": "phi", "repose_angle": "theta0", "fill": "alpha",
-          "radius": "R", "length": "L", "particle_diameter": "d", "gravity": "g"}
+_SHORT = {
+    "granular_viscosity": "eta",
+    "friction": "mu",
+    "speed": "omega",
+    "layer_depth": "h0",
+    "particle_density": "rho",
+    "solids_fraction": "phi",
+    "repose_angle": "theta0",
+    "fill": "alpha",
+    "radius": "R",
+    "length": "L",
+    "particle_diameter": "d",
+    "gravity": "g",
+}
 
 
 @dataclasses.dataclass
@@ -93,11 +104,17 @@ def _at_bound(fields: tuple[str, ...], u: np.ndarray) -> np.ndarray:
         if u[i] < -U_BOUND:
             out[i] = f"lower bound {lo:g}"
         elif u[i] > U_BOUND:
-            out[i] = "upper bound infinity" if hi is None else f"upper bound {'sqrt(3)' if hi == MU_MAX else format(hi, 'g')}"
+            out[i] = (
+                "upper bound infinity"
+                if hi is None
+                else f"upper bound {'sqrt(3)' if hi == MU_MAX else format(hi, 'g')}"
+            )
     return out
 
 
-def laplace(fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray, weighted: bool, n_points: int) -> Uncertainty:
+def laplace(
+    fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray, weighted: bool, n_points: int
+) -> Uncertainty:
     """Gauss-Newton covariance and identifiability diagnostics (see the module docstring).
 
     Args:
@@ -148,7 +165,9 @@ def laplace(fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray
                 f"does not describe these data with {fields[i]} inside it; its standard error is not reported"
             )
         else:
-            warnings.append(f"{fields[i]} is not identifiable: the profiles do not depend on it at all; its standard error is not reported")
+            warnings.append(
+                f"{fields[i]} is not identifiable: the profiles do not depend on it at all; its standard error is not reported"
+            )
     for j in range(null.shape[1]):
         v = null[:, j]
         involved = [fields[i] for i in range(p) if abs(v[i]) > NULL_WEIGHT and not no_effect[i]]
@@ -158,8 +177,10 @@ def laplace(fields: tuple[str, ...], u: np.ndarray, J: np.ndarray, r: np.ndarray
         combo = _combination(fields, v_log / np.max(np.abs(v_log)) * (np.abs(v) > NULL_WEIGHT))
         why = ""
         if {"granular_viscosity", "speed"} <= set(involved):
-            why = (" (eta and omega enter the model only through Lambda ~ 1 / (eta omega): fix the speed, or fit eta"
-                   " from profiles at known speeds)")
+            why = (
+                " (eta and omega enter the model only through Lambda ~ 1 / (eta omega): fix the speed, or fit eta"
+                " from profiles at known speeds)"
+            )
         warnings.append(
             f"not identifiable: {', '.join(involved)} cannot be separated by these data; the loss is flat along a valley "
             f"where {combo} is constant{why}; their standard errors are not reported"

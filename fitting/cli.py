@@ -15,8 +15,12 @@ import time
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "fit", help="calibrate parameters (e.g. eta, mu) against measured axial profiles and cross-sections",
-        description="Fit the [fit] parameters of a calibration TOML to its [[experiment]] profiles (CSV: z, y[, sigma] in m) and cross-sections (azimuthal_profile CSV: x, y[, sigma] in m, origin on the drum axis).",
+        "fit",
+        help="calibrate parameters (e.g. eta, mu) against measured axial profiles and cross-sections",
+        description=(
+            "Fit the [fit] parameters of a calibration TOML to its [[experiment]] profiles (CSV: z, y[, sigma] in m) "
+            "and cross-sections (azimuthal_profile CSV: x, y[, sigma] in m, origin on the drum axis)."
+        ),
     )
     p.add_argument("calibration", help="calibration TOML file (a scene with [fit] and [[experiment]] tables)")
     p.add_argument("--out", default="jaxdrum-fit", help="output directory (default: ./jaxdrum-fit)")
@@ -65,9 +69,13 @@ def _cmd_fit(args) -> int:
     t1 = time.perf_counter()
     files = write_fit(result, args.out, figures=not args.no_figures)
     if not args.quiet:
-        print(f"jaxdrum fit: {args.calibration}: {len(cal.experiments)} experiments, {cal.n_points} points, fitting {', '.join(cal.parameters)}")
+        print(
+            f"jaxdrum fit: {args.calibration}: {len(cal.experiments)} experiments, {cal.n_points} points, fitting {', '.join(cal.parameters)}"
+        )
         print(summary(result))
-        print(f"wrote {', '.join(str(f) for f in files)}  (fit {t1 - t0:.1f} s, write {time.perf_counter() - t1:.1f} s)")
+        print(
+            f"wrote {', '.join(str(f) for f in files)}  (fit {t1 - t0:.1f} s, write {time.perf_counter() - t1:.1f} s)"
+        )
     for w in result.warnings:
         if args.quiet:
             print(f"jaxdrum fit: warning: {w}", file=sys.stderr)

@@ -6,33 +6,57 @@ axial surface profiles of granular flows in rotating drums" (with A = 2 pi R L);
 (2009) Eq. [1] is fitted to it by least squares. SI units throughout; float64 is enabled on import.
 """
 
-from . import _setup
-from ._setup import enable_compilation_cache
-from ._errors import InputError
-from ._params import (
-    ALIASES, GRAVITY, INPUT_FIELDS, REGIMES, Inputs, Lambda, basal_pressure, bulk_density,
-    canonical_input, critical_speed, froude, regime,
-)
-from ._slope import slope_from_rhs, surface_slope
-from ._surface import (
-    STATUS_NAMES, AzimuthalSurface, SolverSettings, chord_distance, solve_surface, surface_curve, surface_curve_at,
-)
-from ._curve import curve_distance, differentiable_curve
+from . import _setup  # noqa: F401  (float64 on import)
 from ._axial import V_disp, axial_profile, azimuthal_area, chou_lee, fit_chou_lee
-from ._model import EFFECTS, SENSITIVITY_OUTPUTS, azimuthal, compiled_simulator, simulate
-from ._validate import validate_inputs
-from ._scene import ACCURACY, Scene, load_scene, parse_scene, resolved_scene
-from ._sweep import run_batched
-from ._run import Results, run_scene
-from ._output import results_dict, write_results
-from ._netcdf import sweep_dataset, write_netcdf
-from ._particles import ParticleData, read_particle_data
+from ._curve import curve_distance, differentiable_curve
+from ._errors import InputError
 from ._extract import FreeSurface, extract_free_surface
-from ._surface_output import write_free_surface
-from ._sobol import (
-    SobolOptions, SobolResult, ishigami_indices, ishigami_model, load_sensitivity_scene, plot_sobol, scene_model,
-    sensitivity_study, sobol_indices, write_sobol,
+from ._model import EFFECTS, SENSITIVITY_OUTPUTS, azimuthal, compiled_simulator, simulate
+from ._netcdf import sweep_dataset, write_netcdf
+from ._output import results_dict, write_results
+from ._params import (
+    ALIASES,
+    GRAVITY,
+    INPUT_FIELDS,
+    REGIMES,
+    Inputs,
+    Lambda,
+    basal_pressure,
+    bulk_density,
+    canonical_input,
+    critical_speed,
+    froude,
+    regime,
 )
+from ._particles import ParticleData, read_particle_data
+from ._run import Results, run_scene
+from ._scene import ACCURACY, Scene, load_scene, parse_scene, resolved_scene
+from ._setup import enable_compilation_cache
+from ._slope import slope_from_rhs, surface_slope
+from ._sobol import (
+    SobolOptions,
+    SobolResult,
+    ishigami_indices,
+    ishigami_model,
+    load_sensitivity_scene,
+    plot_sobol,
+    scene_model,
+    sensitivity_study,
+    sobol_indices,
+    write_sobol,
+)
+from ._surface import (
+    STATUS_NAMES,
+    AzimuthalSurface,
+    SolverSettings,
+    chord_distance,
+    solve_surface,
+    surface_curve,
+    surface_curve_at,
+)
+from ._surface_output import write_free_surface
+from ._sweep import run_batched
+from ._validate import validate_inputs
 
 __version__ = "0.1.0"
 
@@ -48,14 +72,71 @@ def __getattr__(name):  # plotting is imported on first use, so `import jaxdrum`
 
 
 __all__ = [
-    "ACCURACY", "ALIASES", "AzimuthalSurface", "EFFECTS", "GRAVITY", "INPUT_FIELDS", "InputError", "Inputs",
-    "Lambda", "REGIMES", "Results", "SENSITIVITY_OUTPUTS", "STATUS_NAMES", "Scene", "SolverSettings", "V_disp",
-    "axial_profile", "azimuthal", "azimuthal_area", "basal_pressure", "bulk_density", "canonical_input",
-    "chord_distance", "chou_lee", "curve_distance", "differentiable_curve", "compiled_simulator", "critical_speed", "enable_compilation_cache",
-    "fit_chou_lee", "froude", "plot_axial", "plot_azimuthal", "plot_sweep", "scene_figures", "load_scene", "parse_scene", "regime", "resolved_scene", "results_dict",
-    "run_batched", "run_scene", "simulate", "slope_from_rhs", "solve_surface", "surface_curve", "surface_curve_at",
-    "surface_slope", "validate_inputs", "write_results",
-    "SobolOptions", "SobolResult", "ishigami_indices", "ishigami_model", "load_sensitivity_scene", "plot_sobol",
-    "scene_model", "sensitivity_study", "sobol_indices", "sweep_dataset", "write_netcdf", "write_sobol",
-    "FreeSurface", "ParticleData", "extract_free_surface", "read_particle_data", "write_free_surface",
+    "ACCURACY",
+    "ALIASES",
+    "AzimuthalSurface",
+    "EFFECTS",
+    "GRAVITY",
+    "INPUT_FIELDS",
+    "InputError",
+    "Inputs",
+    "Lambda",
+    "REGIMES",
+    "Results",
+    "SENSITIVITY_OUTPUTS",
+    "STATUS_NAMES",
+    "Scene",
+    "SolverSettings",
+    "V_disp",
+    "axial_profile",
+    "azimuthal",
+    "azimuthal_area",
+    "basal_pressure",
+    "bulk_density",
+    "canonical_input",
+    "chord_distance",
+    "chou_lee",
+    "curve_distance",
+    "differentiable_curve",
+    "compiled_simulator",
+    "critical_speed",
+    "enable_compilation_cache",
+    "fit_chou_lee",
+    "froude",
+    "plot_axial",
+    "plot_azimuthal",
+    "plot_sweep",
+    "scene_figures",
+    "load_scene",
+    "parse_scene",
+    "regime",
+    "resolved_scene",
+    "results_dict",
+    "run_batched",
+    "run_scene",
+    "simulate",
+    "slope_from_rhs",
+    "solve_surface",
+    "surface_curve",
+    "surface_curve_at",
+    "surface_slope",
+    "validate_inputs",
+    "write_results",
+    "SobolOptions",
+    "SobolResult",
+    "ishigami_indices",
+    "ishigami_model",
+    "load_sensitivity_scene",
+    "plot_sobol",
+    "scene_model",
+    "sensitivity_study",
+    "sobol_indices",
+    "sweep_dataset",
+    "write_netcdf",
+    "write_sobol",
+    "FreeSurface",
+    "ParticleData",
+    "extract_free_surface",
+    "read_particle_data",
+    "write_free_surface",
 ]

@@ -47,7 +47,7 @@ def _by_tier(fn, tier, settings: SolverSettings, args):
     return out
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _curve_fn(n_points: int, settings: SolverSettings):
     def sample(scheme, d, Lam, mu):
         return _sampled(d, Lam, mu, scheme, n_points)
@@ -91,7 +91,9 @@ def differentiable_curve(d, Lambda, mu, tier, n_points: int = 257, settings: Sol
         and reverse mode). Pure; composes with jit, vmap, grad.
     """
     if not (isinstance(n_points, int) and n_points >= 3 and n_points % 2 == 1):
-        raise ValueError(f"n_points = {n_points!r} must be an odd integer >= 3 (the inflection point plus as many samples on each branch)")
+        raise ValueError(
+            f"n_points = {n_points!r} must be an odd integer >= 3 (the inflection point plus as many samples on each branch)"
+        )
     dtype = jnp.result_type(float)
     d = jnp.asarray(d, dtype)
     tier = jnp.clip(jnp.asarray(tier, jnp.int32), 0, len(_schemes(settings)) - 1)

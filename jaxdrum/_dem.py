@@ -40,8 +40,9 @@ import re
 import subprocess
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ._errors import InputError, did_you_mean
 from ._validate import Range, show
@@ -61,21 +62,64 @@ class _Key:
 #: The ``[dem]`` keys: default, valid range (SI units) and meaning. ``time_step`` has no default
 #: value: it is ``time_step_fraction`` times the Rayleigh time unless given.
 DEM_KEYS: dict[str, _Key] = {
-    "friction": _Key(0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-particle Coulomb friction (-)"),
+    "friction": _Key(
+        0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-particle Coulomb friction (-)"
+    ),
     "wall_friction": _Key(0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-shell friction (-)"),
-    "end_wall_friction": _Key(0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-end-wall friction (-)"),
+    "end_wall_friction": _Key(
+        0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-end-wall friction (-)"
+    ),
     "restitution": _Key(0.6, Range(0.0, 1.0, hi_closed=True), doc="normal coefficient of restitution (-)"),
-    "youngs_modulus": _Key(1.0e6, Range(1.0e3, 1.0e12, hi_closed=True, unit="Pa"), doc="Young's modulus E of particles and walls (Pa)"),
+    "youngs_modulus": _Key(
+        1.0e6, Range(1.0e3, 1.0e12, hi_closed=True, unit="Pa"), doc="Young's modulus E of particles and walls (Pa)"
+    ),
     "poisson_ratio": _Key(0.3, Range(0.0, 0.5, lo_closed=True), doc="Poisson ratio nu (-)"),
-    "time_step": _Key(None, Range(0.0, 1.0e-2, hi_closed=True, unit="s"), doc="time step (s); default time_step_fraction * Rayleigh time"),
-    "time_step_fraction": _Key(0.15, Range(0.0, 0.5, hi_closed=True), doc="time step as a fraction of the Rayleigh time (-)"),
-    "settle_revolutions": _Key(2.0, Range(0.0, 1000.0, lo_closed=True, hi_closed=True, unit="revolutions"), doc="revolutions run before averaging (filling and spin-up)"),
-    "average_revolutions": _Key(3.0, Range(0.0, 1000.0, hi_closed=True, unit="revolutions"), doc="revolutions over which frames are written"),
-    "frames_per_revolution": _Key(8, Range(1, 10000, lo_closed=True, hi_closed=True), integer=True, doc="output interval: particle frames per revolution in the averaged window"),
-    "dump_subsample": _Key(1, Range(1, 1000, lo_closed=True, hi_closed=True), integer=True, doc="write every k-th particle (by id) to the dump"),
-    "seed": _Key(12345, Range(1, 900_000_000, lo_closed=True, hi_closed=True), integer=True, doc="random seed of the particle insertion"),
-    "ranks": _Key(1, Range(1, 256, lo_closed=True, hi_closed=True), integer=True, doc="MPI ranks (1: LAMMPS library in this process; more: mpirun lmp, domain split along the axis)"),
-    "max_particles": _Key(200_000, Range(1, 10_000_000, lo_closed=True, hi_closed=True), integer=True, doc="refuse a scene that needs more particles than this"),
+    "time_step": _Key(
+        None,
+        Range(0.0, 1.0e-2, hi_closed=True, unit="s"),
+        doc="time step (s); default time_step_fraction * Rayleigh time",
+    ),
+    "time_step_fraction": _Key(
+        0.15, Range(0.0, 0.5, hi_closed=True), doc="time step as a fraction of the Rayleigh time (-)"
+    ),
+    "settle_revolutions": _Key(
+        2.0,
+        Range(0.0, 1000.0, lo_closed=True, hi_closed=True, unit="revolutions"),
+        doc="revolutions run before averaging (filling and spin-up)",
+    ),
+    "average_revolutions": _Key(
+        3.0, Range(0.0, 1000.0, hi_closed=True, unit="revolutions"), doc="revolutions over which frames are written"
+    ),
+    "frames_per_revolution": _Key(
+        8,
+        Range(1, 10000, lo_closed=True, hi_closed=True),
+        integer=True,
+        doc="output interval: particle frames per revolution in the averaged window",
+    ),
+    "dump_subsample": _Key(
+        1,
+        Range(1, 1000, lo_closed=True, hi_closed=True),
+        integer=True,
+        doc="write every k-th particle (by id) to the dump",
+    ),
+    "seed": _Key(
+        12345,
+        Range(1, 900_000_000, lo_closed=True, hi_closed=True),
+        integer=True,
+        doc="random seed of the particle insertion",
+    ),
+    "ranks": _Key(
+        1,
+        Range(1, 256, lo_closed=True, hi_closed=True),
+        integer=True,
+        doc="MPI ranks (1: LAMMPS library in this process; more: mpirun lmp, domain split along the axis)",
+    ),
+    "max_particles": _Key(
+        200_000,
+        Range(1, 10_000_000, lo_closed=True, hi_closed=True),
+        integer=True,
+        doc="refuse a scene that needs more particles than this",
+    ),
 }
 
 
@@ -141,9 +185,15 @@ def parse_dem_table(table: Mapping | None, where: str = "dem") -> dict[str, Any]
     out: dict[str, Any] = {}
     for key, value in table.items():
         if key not in DEM_KEYS:
-            raise InputError(f"{where}.{key}: unknown key{did_you_mean(key, DEM_KEYS)}; valid keys of [dem]: {', '.join(DEM_KEYS)}")
+            raise InputError(
+                f"{where}.{key}: unknown key{did_you_mean(key, DEM_KEYS)}; valid keys of [dem]: {', '.join(DEM_KEYS)}"
+            )
         spec = DEM_KEYS[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or (spec.integer and not isinstance(value, int)):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or (spec.integer and not isinstance(value, int))
+        ):
             kind = "an integer" if spec.integer else "a number"
             raise InputError(f"{where}.{key} = {show(value)}: must be {kind} in {spec.range}")
         if not (math.isfinite(value) and spec.range.contains(value)):
@@ -160,7 +210,9 @@ def dem_setup(scene, where: str = "dem") -> DemSetup:
     Raises ``InputError`` for a bad ``[dem]`` table, a sweep, or a drum that needs too many particles.
     """
     if scene.sweep:
-        raise InputError(f"[sweep]: jaxdrum dem runs one drum; remove the [sweep] table (swept: {', '.join(scene.sweep)})")
+        raise InputError(
+            f"[sweep]: jaxdrum dem runs one drum; remove the [sweep] table (swept: {', '.join(scene.sweep)})"
+        )
     dem = parse_dem_table(scene.extra.get("dem"), where)
     v = scene.values
     inputs = scene.inputs()
@@ -169,15 +221,21 @@ def dem_setup(scene, where: str = "dem") -> DemSetup:
     fill, g = v["operation.fill"], v["environment.gravity"]
     omega = float(inputs.speed[0])
     if not (R > 2 * d and L > d):
-        raise InputError(f"drum.radius = {show(R)} m, drum.length = {show(L)} m: the DEM needs R > 2 d and L > d "
-                         f"(material.particle_diameter = {show(d)} m)")
+        raise InputError(
+            f"drum.radius = {show(R)} m, drum.length = {show(L)} m: the DEM needs R > 2 d and L > d "
+            f"(material.particle_diameter = {show(d)} m)"
+        )
     n = int(round(fill * math.pi * R**2 * L * phi / (math.pi * d**3 / 6.0)))
     if n < 10:
-        raise InputError(f"operation.fill = {show(fill)}: gives {n} particles in this drum (R = {show(R)} m, L = {show(L)} m, "
-                         f"d = {show(d)} m); need at least 10")
+        raise InputError(
+            f"operation.fill = {show(fill)}: gives {n} particles in this drum (R = {show(R)} m, L = {show(L)} m, "
+            f"d = {show(d)} m); need at least 10"
+        )
     if n > dem["max_particles"]:
-        raise InputError(f"the drum needs {n} particles, more than dem.max_particles = {dem['max_particles']}; "
-                         "use larger particles, a smaller drum or raise dem.max_particles")
+        raise InputError(
+            f"the drum needs {n} particles, more than dem.max_particles = {dem['max_particles']}; "
+            "use larger particles, a smaller drum or raise dem.max_particles"
+        )
     t_r = rayleigh_time(d, rho, dem["youngs_modulus"], dem["poisson_ratio"])
     dt0 = dem["time_step"] if dem["time_step"] is not None else dem["time_step_fraction"] * t_r
     fpr = int(dem["frames_per_revolution"])
@@ -186,8 +244,24 @@ def dem_setup(scene, where: str = "dem") -> DemSetup:
     dem["time_step"] = period / (fpr * steps_per_frame)  # a revolution is fpr frames of whole steps
     settle_frames = int(round(dem["settle_revolutions"] * fpr))
     average_frames = max(1, int(round(dem["average_revolutions"] * fpr)))
-    return DemSetup(R, L, d, rho, phi, fill, omega, g, n, dem, t_r, steps_per_frame, fpr, settle_frames,
-                    average_frames, source=scene.source)
+    return DemSetup(
+        R,
+        L,
+        d,
+        rho,
+        phi,
+        fill,
+        omega,
+        g,
+        n,
+        dem,
+        t_r,
+        steps_per_frame,
+        fpr,
+        settle_frames,
+        average_frames,
+        source=scene.source,
+    )
 
 
 def _f(x: float) -> str:
@@ -200,8 +274,10 @@ def lammps_input(s: DemSetup, dump: str = DEM_DUMP) -> str:
     r = 0.5 * d
     pad = 0.5 * d
     contact = f"hertz/material {_f(dem['youngs_modulus'])} {_f(dem['restitution'])} {_f(dem['poisson_ratio'])}"
+
     def wall(mu):
         return f"granular {contact} tangential mindlin NULL 1.0 {_f(mu)} damping coeff_restitution"
+
     sub = int(dem["dump_subsample"])
     group = "all" if sub == 1 else "dumped"
     settle_r, avg_r = s.revolutions
@@ -259,8 +335,13 @@ def _progress_bar(setup: DemSetup, enabled: bool | None):
     from tqdm.auto import tqdm
 
     total = sum(setup.revolutions)
-    return tqdm(total=round(total, 3), unit="rev", desc="jaxdrum dem", disable=(enabled is False),
-                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]")
+    return tqdm(
+        total=round(total, 3),
+        unit="rev",
+        desc="jaxdrum dem",
+        disable=(enabled is False),
+        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}{postfix}]",
+    )
 
 
 _THERMO = re.compile(r"^\s*(\d+)\s+[-+0-9.eE]+\s+\d+\s+")
@@ -323,8 +404,14 @@ def run_lammps(setup: DemSetup, workdir: Path, progress: bool | None = None) -> 
         lmp.close()
     else:
         cmd, env = mpirun_command(ranks)
-        proc = subprocess.Popen(cmd + ["-in", DEM_INPUT, "-log", "log.lammps", "-screen", "none", "-nocite"],
-                                cwd=workdir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        proc = subprocess.Popen(
+            cmd + ["-in", DEM_INPUT, "-log", "log.lammps", "-screen", "none", "-nocite"],
+            cwd=workdir,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         try:
             while proc.poll() is None:
                 time.sleep(0.5)
@@ -408,11 +495,17 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None) -> di
             "wall_time_s": state["wall_time_s"],
             "particle_steps_per_s": psteps / state["wall_time_s"],
             "drum": {"radius_m": setup.radius, "length_m": setup.length},
-            "particles_spec": {"diameter_m": setup.diameter, "density_kg_m3": setup.density,
-                               "solids_fraction_for_count": setup.solids_fraction},
-            "operation": {"fill_target": setup.fill, "omega_rad_s": setup.omega,
-                          "critical_speed_fraction": setup.omega / math.sqrt(setup.gravity / setup.radius),
-                          "rotation": "counter-clockwise seen from +z (omega along +z): bed rises on the x > 0 side"},
+            "particles_spec": {
+                "diameter_m": setup.diameter,
+                "density_kg_m3": setup.density,
+                "solids_fraction_for_count": setup.solids_fraction,
+            },
+            "operation": {
+                "fill_target": setup.fill,
+                "omega_rad_s": setup.omega,
+                "critical_speed_fraction": setup.omega / math.sqrt(setup.gravity / setup.radius),
+                "rotation": "counter-clockwise seen from +z (omega along +z): bed rises on the x > 0 side",
+            },
             "dem": {k: v for k, v in setup.dem.items()},
             "coordinates": "axis = z from end wall z = 0 to z = L, axis at x = y = 0, gravity along -y, metres",
             "dump": {"file": DEM_DUMP, "format": "LAMMPS custom dump: id x y z radius (gzip)"},
@@ -440,8 +533,14 @@ def extract_surfaces(dump: Path, scene, directory: Path, figures: bool = True) -
     data = read_particle_data(dump, kind="lammps")
     surf = extract_free_surface(data, scene, origin=DEM_ORIGIN)
     files = write_free_surface_files(surf, directory, figures=figures)  # the caller stages `directory`
-    return {"files": files, "y_mid_m": surf.y_mid, "y_end_m": surf.y_end,
-            "repose_angle_deg": surf.repose_angle, "fill": surf.fill, "n_frames": surf.n_frames}
+    return {
+        "files": files,
+        "y_mid_m": surf.y_mid,
+        "y_end_m": surf.y_end,
+        "repose_angle_deg": surf.repose_angle,
+        "fill": surf.fill,
+        "n_frames": surf.n_frames,
+    }
 
 
 def _pkg_version(metadata, name: str) -> str | None:

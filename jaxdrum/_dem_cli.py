@@ -28,9 +28,12 @@ def _cmd_dem(args) -> int:
         return 3
     settle, avg = setup.revolutions
     if not args.quiet:
-        print(f"jaxdrum dem: {args.scene}: {setup.n_particles} particles, dt = {setup.time_step:.4g} s "
-              f"({setup.time_step / setup.rayleigh_time:.3g} Rayleigh times), {setup.total_steps} steps "
-              f"({settle:g} + {avg:g} revolutions at {setup.omega:.4g} rad/s), {setup.dem['ranks']} MPI rank(s)")
+        print(
+            f"jaxdrum dem: {args.scene}: {setup.n_particles} particles, dt = {setup.time_step:.4g} s "
+            f"({setup.time_step / setup.rayleigh_time:.3g} Rayleigh times), {setup.total_steps} steps "
+            f"({settle:g} + {avg:g} revolutions at {setup.omega:.4g} rad/s), {setup.dem['ranks']} MPI rank(s)"
+        )
+
     def _terminate(signum, frame):  # SIGTERM like Ctrl-C: the output directory is removed, nothing written
         raise KeyboardInterrupt
 
@@ -45,13 +48,20 @@ def _cmd_dem(args) -> int:
     prov = run_dem(scene, args.out, progress=None if not args.quiet else False, extract=extract)
     ex = prov.get("extraction")
     if ex and "error" in ex:
-        print(f"jaxdrum dem: warning: surface extraction failed, DEM output written without it: {ex['error']}", file=sys.stderr)
+        print(
+            f"jaxdrum dem: warning: surface extraction failed, DEM output written without it: {ex['error']}",
+            file=sys.stderr,
+        )
     if not args.quiet:
         if ex and "error" not in ex:
-            print(f"surface: y_mid = {ex['y_mid_m'] * 100:.3f} cm, y_end = {ex['y_end_m'] * 100:.3f} cm, "
-                  f"dynamic angle of repose = {ex['repose_angle_deg']:.2f} deg, measured fill = {ex['fill']:.4f}")
-        print(f"{prov['particle_steps_per_s']:.4g} particle-steps per second "
-              f"({prov['wall_time_s']:.1f} s wall, LAMMPS {prov['lammps_version']}); wrote {args.out}")
+            print(
+                f"surface: y_mid = {ex['y_mid_m'] * 100:.3f} cm, y_end = {ex['y_end_m'] * 100:.3f} cm, "
+                f"dynamic angle of repose = {ex['repose_angle_deg']:.2f} deg, measured fill = {ex['fill']:.4f}"
+            )
+        print(
+            f"{prov['particle_steps_per_s']:.4g} particle-steps per second "
+            f"({prov['wall_time_s']:.1f} s wall, LAMMPS {prov['lammps_version']}); wrote {args.out}"
+        )
     return 0
 
 
@@ -60,7 +70,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("dem", help="run a DEM drum of the scene on LAMMPS ([dem] table; needs the [dem] extra)")
     p.add_argument("scene", help="scene TOML file ([drum], [material], [operation] and an optional [dem] table)")
     p.add_argument("--out", default="jaxdrum-dem", help="output directory (default: ./jaxdrum-dem)")
-    p.add_argument("--no-extract", action="store_true", help="write the DEM output only (no jaxdrum surface extraction)")
+    p.add_argument(
+        "--no-extract", action="store_true", help="write the DEM output only (no jaxdrum surface extraction)"
+    )
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures of the extracted surfaces")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     p.set_defaults(func=_cmd_dem)

@@ -4,7 +4,7 @@ hint that their messages share."""
 from __future__ import annotations
 
 import difflib
-from typing import Iterable
+from collections.abc import Iterable
 
 
 class InputError(ValueError):

@@ -150,7 +150,17 @@ class FreeSurface:
     @property
     def features(self) -> dict:
         """The features by name (m, degrees, -)."""
-        names = ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start", "repose_angle", "repose_angle_inflection", "fill")
+        names = (
+            "x_mid",
+            "y_mid",
+            "x_end",
+            "y_end",
+            "x_start",
+            "y_start",
+            "repose_angle",
+            "repose_angle_inflection",
+            "fill",
+        )
         return {n: float(getattr(self, n)) for n in names}
 
 
@@ -269,8 +279,16 @@ def _to_shell(p, u, R):
     return p + t * u
 
 
-def _surface_line(field, grid: _Grid, level: float, R: float, margin: float, shoulder_margin: float | None = None,
-                  x_range=None, info: dict | None = None):
+def _surface_line(
+    field,
+    grid: _Grid,
+    level: float,
+    R: float,
+    margin: float,
+    shoulder_margin: float | None = None,
+    x_range=None,
+    info: dict | None = None,
+):
     """The free surface as a polyline from toe to shoulder (m), ends on the shell; None if none.
     ``shoulder_margin`` (m, at least ``margin``): the wall margin at the shoulder end. ``x_range``:
     (x_toe, x_shoulder) where the graph part of the mean field's run ends (a single frame's contour
@@ -355,7 +373,7 @@ def _graph_part(P, sx, margin):
         if x[i] - x[j] < _STEEP * (s[i] - s[j]):
             lo = i
             break
-    return P[lo:hi + 1] if hi - lo >= 2 else None
+    return P[lo : hi + 1] if hi - lo >= 2 else None
 
 
 def _extend(Q, R, margin, sx=None):
@@ -417,7 +435,12 @@ def _features(P, R) -> dict:
     near = np.abs(t - s_star) <= 0.1 * L
     ui = _direction(D[near])
     return {
-        "x_mid": mid[0], "y_mid": mid[1], "x_end": P[-1, 0], "y_end": P[-1, 1], "x_start": P[0, 0], "y_start": P[0, 1],
+        "x_mid": mid[0],
+        "y_mid": mid[1],
+        "x_end": P[-1, 0],
+        "y_end": P[-1, 1],
+        "x_start": P[0, 0],
+        "y_start": P[0, 1],
         "repose_angle": float(np.degrees(np.arctan2(u[1], u[0]))),
         "repose_angle_inflection": float(np.degrees(np.arctan2(ui[1], ui[0]))),
         "fill": _bed_area(P, R) / (np.pi * R * R),
@@ -477,8 +500,15 @@ def _bulk_and_level(field, grid: _Grid, R, d, kernel_radius):
     return bulk, 0.5 * bulk
 
 
-def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, central_fraction: float = 0.5,
-                         origin: str | None = None, smoothing: float | None = None) -> FreeSurface:
+def extract_free_surface(
+    data: ParticleData,
+    scene,
+    *,
+    clockwise: bool = False,
+    central_fraction: float = 0.5,
+    origin: str | None = None,
+    smoothing: float | None = None,
+) -> FreeSurface:
     """The time-averaged free surface of particle, tracer or photo data (method in this module's docstring).
 
     Args:
@@ -502,8 +532,12 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     if clockwise:
         data = data.mirrored()
     if origin is None:
-        origin = {"lammps": "simulation output (LAMMPS dump)", "csv": "particle snapshots (origin not stated)",
-                  "tracer": "measurement (positron emission particle tracking)", "image": "measurement (photo)"}[data.kind]
+        origin = {
+            "lammps": "simulation output (LAMMPS dump)",
+            "csv": "particle snapshots (origin not stated)",
+            "tracer": "measurement (positron emission particle tracking)",
+            "image": "measurement (photo)",
+        }[data.kind]
     if data.kind == "image":
         return _from_image(data, R, L, d_scene, src, clockwise, origin)
     pos = data.positions
@@ -535,7 +569,9 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     z0, z1 = 0.5 * L * (1 - central_fraction), 0.5 * L * (1 + central_fraction)
     sel = (pos[:, 2] >= z0) & (pos[:, 2] <= z1)
     if not sel.any():
-        raise InputError(f"{src}: no particles in the central part of the drum, {z0:g} <= z <= {z1:g} m (central_fraction {central_fraction:g})")
+        raise InputError(
+            f"{src}: no particles in the central part of the drum, {z0:g} <= z <= {z1:g} m (central_fraction {central_fraction:g})"
+        )
     ka = a
     if tracer:
         ka = max(a, R * np.sqrt(_TRACER_COUNT / sel.sum()))
@@ -565,7 +601,9 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     info = {}
     P = _surface_line(mean, grid, level, R, margin, shoulder_margin, info=info)
     if P is None:
-        raise InputError(f"{src}: no free surface: the {'occupancy' if tracer else 'solids fraction'} never crosses half its bulk value inside the drum")
+        raise InputError(
+            f"{src}: no free surface: the {'occupancy' if tracer else 'solids fraction'} never crosses half its bulk value inside the drum"
+        )
     feats = _features(P, R)
     if feats["x_end"] < feats["x_start"]:
         raise InputError(
@@ -577,7 +615,11 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     Q = _resample(P, n_pts)
     lines, fts = [], []
     for f in range(nf):
-        Pf = _surface_line(per[f], grid, level, R, margin, shoulder_margin, x_range=info["x_range"]) if present[f] else None
+        Pf = (
+            _surface_line(per[f], grid, level, R, margin, shoulder_margin, x_range=info["x_range"])
+            if present[f]
+            else None
+        )
         lines.append(Pf)
         fts.append(_features(Pf, R) if Pf is not None else None)
     floor = h / np.sqrt(12.0)
@@ -631,17 +673,49 @@ def extract_free_surface(data: ParticleData, scene, *, clockwise: bool = False, 
     near = np.abs(pos[:, 0] - xm) <= 2 * d
     A = _deposit(pos[near, 2], pos[near, 1], w_all[near], np.zeros(near.sum(), np.int64), 1, zgrid, kern)[0]
     settings = {
-        "cell_size_m": h, "kernel_radius_m": ka, "smoothing_m": smooth, "particle_diameter_m": d, "central_z_m": [z0, z1],
-        "central_fraction": central_fraction, "wall_margin_m": margin, "shoulder_margin_m": shoulder_margin, "slab_width_m": float(L / n_slabs),
-        "n_slabs": n_slabs, "slabs_without_surface": int((~good).sum()), "points_in_drum": int(ind.sum()),
-        "points_outside_drum": int((~ind).sum()), "n_profile_points": n_pts,
+        "cell_size_m": h,
+        "kernel_radius_m": ka,
+        "smoothing_m": smooth,
+        "particle_diameter_m": d,
+        "central_z_m": [z0, z1],
+        "central_fraction": central_fraction,
+        "wall_margin_m": margin,
+        "shoulder_margin_m": shoulder_margin,
+        "slab_width_m": float(L / n_slabs),
+        "n_slabs": n_slabs,
+        "slabs_without_surface": int((~good).sum()),
+        "points_in_drum": int(ind.sum()),
+        "points_outside_drum": int((~ind).sum()),
+        "n_profile_points": n_pts,
     }
     return FreeSurface(
-        x=Q[:, 0], y=Q[:, 1], sigma=sigma, z=zc[good], y_axial=ymean[good] + R, sigma_axial=sig_ax[good],
-        **{k: float(v) for k, v in feats.items()}, sigmas=sig, radius=R, length=L, particle_diameter=d,
-        n_frames=int(present.sum()), unit=unit, n_used=n_used, mirrored=bool(clockwise), kind=data.kind, source=data.source,
-        origin=origin, bulk=bulk, level=level, field=mean, field_x=grid.xc, field_y=grid.yc,
-        axial_field=A / max(A.max(), 1e-300), axial_z=zgrid.xc, axial_y=zgrid.yc, settings=settings,
+        x=Q[:, 0],
+        y=Q[:, 1],
+        sigma=sigma,
+        z=zc[good],
+        y_axial=ymean[good] + R,
+        sigma_axial=sig_ax[good],
+        **{k: float(v) for k, v in feats.items()},
+        sigmas=sig,
+        radius=R,
+        length=L,
+        particle_diameter=d,
+        n_frames=int(present.sum()),
+        unit=unit,
+        n_used=n_used,
+        mirrored=bool(clockwise),
+        kind=data.kind,
+        source=data.source,
+        origin=origin,
+        bulk=bulk,
+        level=level,
+        field=mean,
+        field_x=grid.xc,
+        field_y=grid.yc,
+        axial_field=A / max(A.max(), 1e-300),
+        axial_z=zgrid.xc,
+        axial_y=zgrid.yc,
+        settings=settings,
     )
 
 
@@ -688,11 +762,38 @@ def _from_image(data: ParticleData, R, L, d, src, mirrored, origin) -> FreeSurfa
     Q = _resample(P, n_pts)
     floor = s / np.sqrt(12.0)
     sig = {k: (0.0 if k == "fill" or k.startswith("repose") else floor) for k in feats}
-    settings = {"pixel_size_m": s, "otsu_threshold": t, "bed_is_bright": bool(bright), "wall_margin_m": margin,
-                "centre_px": list(data.centre_px), "radius_px": rpx, "n_profile_points": n_pts}
+    settings = {
+        "pixel_size_m": s,
+        "otsu_threshold": t,
+        "bed_is_bright": bool(bright),
+        "wall_margin_m": margin,
+        "centre_px": list(data.centre_px),
+        "radius_px": rpx,
+        "n_profile_points": n_pts,
+    }
     return FreeSurface(
-        x=Q[:, 0], y=Q[:, 1], sigma=np.full(n_pts, floor), z=None, y_axial=None, sigma_axial=None,
-        **{k: float(v) for k, v in feats.items()}, sigmas=sig, radius=R, length=L, particle_diameter=d,
-        n_frames=1, unit="photo", n_used=1, mirrored=bool(mirrored), kind="image", source=data.source, origin=origin,
-        bulk=t, level=t, field=g, field_x=grid.xc, field_y=grid.yc, settings=settings,
+        x=Q[:, 0],
+        y=Q[:, 1],
+        sigma=np.full(n_pts, floor),
+        z=None,
+        y_axial=None,
+        sigma_axial=None,
+        **{k: float(v) for k, v in feats.items()},
+        sigmas=sig,
+        radius=R,
+        length=L,
+        particle_diameter=d,
+        n_frames=1,
+        unit="photo",
+        n_used=1,
+        mirrored=bool(mirrored),
+        kind="image",
+        source=data.source,
+        origin=origin,
+        bulk=t,
+        level=t,
+        field=g,
+        field_x=grid.xc,
+        field_y=grid.yc,
+        settings=settings,
     )

@@ -14,7 +14,7 @@ import ctypes
 import os
 import shutil
 import sys
-from functools import lru_cache
+from functools import cache
 from importlib import metadata
 from pathlib import Path
 
@@ -37,7 +37,7 @@ def mpi_library_dir() -> Path | None:
     return None
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_lammps():
     """Import and return the ``lammps`` Python module, after loading the wheel's MPI library.
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import collections
 import functools
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -85,8 +85,11 @@ def sensitivity_outputs(effects: Sequence[str]) -> tuple[str, ...]:
     """Outputs whose sensitivities are reported for these effects."""
     effects = normalise_effects(effects)
     return tuple(
-        o for o in SENSITIVITY_OUTPUTS
-        if o in ("y_mid", "y_end") or (o == "V_disp" and "axial" in effects) or (o == "alpha_z" and "chou_lee" in effects)
+        o
+        for o in SENSITIVITY_OUTPUTS
+        if o in ("y_mid", "y_end")
+        or (o == "V_disp" and "axial" in effects)
+        or (o == "alpha_z" and "chou_lee" in effects)
     )
 
 
@@ -128,9 +131,18 @@ def simulate(
     }
     if "azimuthal" in effects:
         result["azimuthal"] = {
-            "y_mid": surf.y_mid, "x_mid": surf.x_mid, "y_end": surf.y_end, "x_end": surf.x_end,
-            "x_start": surf.x_start, "y_start": surf.y_start, "fill": surf.fill, "fill_residual": surf.fill_residual,
-            "inflection_distance": surf.inflection_distance, "newton_steps": surf.newton_steps, "solver_tier": surf.fallback, "solver_error": surf.error,
+            "y_mid": surf.y_mid,
+            "x_mid": surf.x_mid,
+            "y_end": surf.y_end,
+            "x_end": surf.x_end,
+            "x_start": surf.x_start,
+            "y_start": surf.y_start,
+            "fill": surf.fill,
+            "fill_residual": surf.fill_residual,
+            "inflection_distance": surf.inflection_distance,
+            "newton_steps": surf.newton_steps,
+            "solver_tier": surf.fallback,
+            "solver_error": surf.error,
         }
     for group in ("axial", "chou_lee"):
         if group in effects:
@@ -164,7 +176,7 @@ def _sensitivities(inputs, effects, names, settings, n_z) -> dict:
     return {"sensitivities": sens, "elasticities": elas}, status
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def compiled_simulator(
     effects: tuple[str, ...] = EFFECTS,
     sensitivities: tuple[str, ...] = (),

@@ -17,20 +17,55 @@ import numpy as np
 
 #: Units of the scene keys (the dimension coordinates of a sweep).
 KEY_UNITS = {
-    "drum.radius": "m", "drum.length": "m", "material.particle_density": "kg/m^3",
-    "material.solids_fraction": "1", "material.particle_diameter": "m",
-    "material.layer_depth": "particle diameters", "material.repose_angle": "degree",
-    "material.granular_viscosity": "Pa s", "material.friction": "1",
-    "operation.critical_speed_fraction": "1", "operation.speed": "rad/s", "operation.fill": "1",
+    "drum.radius": "m",
+    "drum.length": "m",
+    "material.particle_density": "kg/m^3",
+    "material.solids_fraction": "1",
+    "material.particle_diameter": "m",
+    "material.layer_depth": "particle diameters",
+    "material.repose_angle": "degree",
+    "material.granular_viscosity": "Pa s",
+    "material.friction": "1",
+    "operation.critical_speed_fraction": "1",
+    "operation.speed": "rad/s",
+    "operation.fill": "1",
     "environment.gravity": "m/s^2",
 }
 _FIELD_UNITS = {k.split(".")[1]: u for k, u in KEY_UNITS.items()}
-_ALIAS_UNITS = {"R": "m", "L": "m", "rho": "kg/m^3", "phi": "1", "d": "m", "h0": "particle diameters",
-                "theta0": "degree", "eta": "Pa s", "mu": "1", "omega": "rad/s", "alpha": "1", "g": "m/s^2"}
+_ALIAS_UNITS = {
+    "R": "m",
+    "L": "m",
+    "rho": "kg/m^3",
+    "phi": "1",
+    "d": "m",
+    "h0": "particle diameters",
+    "theta0": "degree",
+    "eta": "Pa s",
+    "mu": "1",
+    "omega": "rad/s",
+    "alpha": "1",
+    "g": "m/s^2",
+}
 _OUTPUT_UNITS = {
-    "Lambda": "1", "omega": "rad/s", "froude": "1",
-    "y_mid": "m", "x_mid": "m", "y_end": "m", "x_end": "m", "x_start": "m", "y_start": "m", "fill": "1", "fill_residual": "1", "inflection_distance": "m",
-    "newton_steps": "1", "solver_tier": "1", "solver_error": "m", "V_disp": "m", "y_center": "m", "y_c": "m", "alpha_z": "1/m",
+    "Lambda": "1",
+    "omega": "rad/s",
+    "froude": "1",
+    "y_mid": "m",
+    "x_mid": "m",
+    "y_end": "m",
+    "x_end": "m",
+    "x_start": "m",
+    "y_start": "m",
+    "fill": "1",
+    "fill_residual": "1",
+    "inflection_distance": "m",
+    "newton_steps": "1",
+    "solver_tier": "1",
+    "solver_error": "m",
+    "V_disp": "m",
+    "y_center": "m",
+    "y_c": "m",
+    "alpha_z": "1/m",
 }
 
 
@@ -68,7 +103,12 @@ def sweep_dataset(results):
     elif scene.sweep:
         dims, shape = ("case",), (results.n_cases,)
         coords = {"case": ("case", np.arange(results.n_cases, dtype=np.int32))}
-        coords.update({k: ("case", np.asarray(v, np.float64), {"units": KEY_UNITS.get(k, "?")}) for k, v in results.varying.items()})
+        coords.update(
+            {
+                k: ("case", np.asarray(v, np.float64), {"units": KEY_UNITS.get(k, "?")})
+                for k, v in results.varying.items()
+            }
+        )
     else:
         dims, shape, coords = (), (), {}
 
@@ -80,15 +120,24 @@ def sweep_dataset(results):
             a = a.astype(str)
         return a.reshape(shape)
 
-    data = {
-        name: (dims, shaped(v), {"units": output_units(name)}) for name, v in results.outputs.items()
-    }
-    data["status"] = (dims, shaped(results.status), {"long_name": "solver status (ok, not_converged, invalid_input, non_finite)"})
-    data["regime"] = (dims, shaped(results.regime), {"long_name": "Froude regime (approximate bounds, jaxdrum.REGIMES)"})
+    data = {name: (dims, shaped(v), {"units": output_units(name)}) for name, v in results.outputs.items()}
+    data["status"] = (
+        dims,
+        shaped(results.status),
+        {"long_name": "solver status (ok, not_converged, invalid_input, non_finite)"},
+    )
+    data["regime"] = (
+        dims,
+        shaped(results.regime),
+        {"long_name": "Froude regime (approximate bounds, jaxdrum.REGIMES)"},
+    )
     case_warnings = getattr(results, "warnings", None)
     if case_warnings:
-        data["warnings"] = (dims, shaped(np.array([";".join(w) for w in case_warnings], dtype=object)),
-                            {"long_name": "warning codes of each case, ';'-separated (see results.json warning_text)"})
+        data["warnings"] = (
+            dims,
+            shaped(np.array([";".join(w) for w in case_warnings], dtype=object)),
+            {"long_name": "warning codes of each case, ';'-separated (see results.json warning_text)"},
+        )
     attrs = {
         "title": "jaxdrum results",
         "source": f"jaxdrum {__version__}",

@@ -57,8 +57,14 @@ def results_dict(results: Results) -> dict:
 def write_csv(results: Results, path: Path) -> None:
     """One row per case: the inputs that vary, then every output by its dotted path."""
     cols = list(results.varying) + ["status", "regime", "warnings"] + list(results.outputs)
-    warnings = np.array([";".join(w) for w in results.warnings] if results.warnings else [""] * results.n_cases, dtype=object)
-    data = [results.varying[c] for c in results.varying] + [results.status, results.regime, warnings] + list(results.outputs.values())
+    warnings = np.array(
+        [";".join(w) for w in results.warnings] if results.warnings else [""] * results.n_cases, dtype=object
+    )
+    data = (
+        [results.varying[c] for c in results.varying]
+        + [results.status, results.regime, warnings]
+        + list(results.outputs.values())
+    )
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -80,7 +86,8 @@ def _check_replaceable(out: Path) -> None:
     if any(out.iterdir()) and not (out / MARKER).is_file():
         raise InputError(
             f"{out}: exists, is not empty and was not written by jaxdrum (no {MARKER} in it), and an output "
-            "directory is replaced whole; choose another output directory or empty it")
+            "directory is replaced whole; choose another output directory or empty it"
+        )
 
 
 def _exchange(a: Path, b: Path) -> bool:

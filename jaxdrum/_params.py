@@ -44,11 +44,11 @@ class Inputs(eqx.Module):
     fill: jax.Array | float = 0.4
     gravity: jax.Array | float = GRAVITY
 
-    def replace(self, **changes) -> "Inputs":
+    def replace(self, **changes) -> Inputs:
         """A copy with some fields changed (same units as the fields)."""
         return dataclasses.replace(self, **changes)
 
-    def as_arrays(self) -> "Inputs":
+    def as_arrays(self) -> Inputs:
         """All fields as float64 arrays (so that jit traces once for any values)."""
         return jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), self)
 
@@ -57,9 +57,18 @@ INPUT_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Inputs)
 
 #: Short names accepted wherever an input is named (sensitivities, fits).
 ALIASES = {
-    "R": "radius", "L": "length", "rho": "particle_density", "phi": "solids_fraction",
-    "d": "particle_diameter", "h0": "layer_depth", "theta0": "repose_angle",
-    "eta": "granular_viscosity", "mu": "friction", "omega": "speed", "alpha": "fill", "g": "gravity",
+    "R": "radius",
+    "L": "length",
+    "rho": "particle_density",
+    "phi": "solids_fraction",
+    "d": "particle_diameter",
+    "h0": "layer_depth",
+    "theta0": "repose_angle",
+    "eta": "granular_viscosity",
+    "mu": "friction",
+    "omega": "speed",
+    "alpha": "fill",
+    "g": "gravity",
 }
 
 
@@ -74,7 +83,9 @@ def canonical_input(name: str) -> str:
     options = list(INPUT_FIELDS) + list(ALIASES)
     close = difflib.get_close_matches(name, options, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    raise ValueError(f"unknown input {name!r}{hint}; valid inputs: {', '.join(INPUT_FIELDS)} or aliases {', '.join(ALIASES)}")
+    raise ValueError(
+        f"unknown input {name!r}{hint}; valid inputs: {', '.join(INPUT_FIELDS)} or aliases {', '.join(ALIASES)}"
+    )
 
 
 def critical_speed(radius, gravity=GRAVITY):
@@ -140,9 +151,9 @@ def regime(fr) -> np.ndarray:
 
 # ------------------------------------------------------------------------- validity warnings
 #: Thresholds of the validity warnings (dimensionless); chosen here, see ``WARNINGS``.
-THIN_LAYER_RATIO = 0.1      # flowing-layer depth h0 / (bed depth or free-surface half-length)
-STEEP_ANGLE_DEG = 80.0      # surface inclination at the inflection point (degrees)
-MIN_DRUM_PARTICLES = 30.0   # drum diameter 2R / particle diameter d
+THIN_LAYER_RATIO = 0.1  # flowing-layer depth h0 / (bed depth or free-surface half-length)
+STEEP_ANGLE_DEG = 80.0  # surface inclination at the inflection point (degrees)
+MIN_DRUM_PARTICLES = 30.0  # drum diameter 2R / particle diameter d
 
 #: What each validity warning means, its criterion and its basis. Codes appear in results.
 WARNINGS = {

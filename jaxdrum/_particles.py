@@ -77,12 +77,13 @@ class ParticleData:
     def n_points(self) -> int:
         return int(self.positions.shape[0])
 
-    def mirrored(self) -> "ParticleData":
+    def mirrored(self) -> ParticleData:
         """The same data seen as from a drum turning the other way: x -> -x (a photo: columns reversed)."""
         if self.kind == "image":
             w = self.image.shape[1]
-            return dataclasses.replace(self, image=self.image[:, ::-1].copy(),
-                                       centre_px=(w - 1 - self.centre_px[0], self.centre_px[1]))
+            return dataclasses.replace(
+                self, image=self.image[:, ::-1].copy(), centre_px=(w - 1 - self.centre_px[0], self.centre_px[1])
+            )
         pos = self.positions.copy()
         pos[:, 0] *= -1.0
         return dataclasses.replace(self, positions=pos)
@@ -145,8 +146,10 @@ def _kind_of(p: Path, text_head: str | None) -> str:
         break
     if ".dump" in name or name.startswith("dump") or name.endswith((".lammpstrj", ".lammpstrj.gz")):
         return "lammps"
-    raise InputError(f"{p}: cannot tell the kind of data: neither a LAMMPS dump (ITEM: lines) nor a CSV header "
-                     "with t,id,x,y,z (snapshots) or t,x,y,z (tracer); give kind explicitly")
+    raise InputError(
+        f"{p}: cannot tell the kind of data: neither a LAMMPS dump (ITEM: lines) nor a CSV header "
+        "with t,id,x,y,z (snapshots) or t,x,y,z (tracer); give kind explicitly"
+    )
 
 
 # --------------------------------------------------------------------------- LAMMPS
@@ -169,37 +172,51 @@ def read_lammps_dump(path: str | os.PathLike, text: str | None = None) -> Partic
     pos, rad, frame, times = [], [], [], []
     columns0 = None
     for f, s in enumerate(starts):
+
         def need(i, prefix):
             if i >= len(lines) or not lines[i].startswith(prefix):
                 got = repr(lines[i][:40]) if i < len(lines) and lines[i].strip() else "end of file"
-                raise InputError(f"{p}: frame {f} (line {i + 1}): truncated or malformed: expected {prefix!r}, got {got}")
+                raise InputError(
+                    f"{p}: frame {f} (line {i + 1}): truncated or malformed: expected {prefix!r}, got {got}"
+                )
+
         try:
             step = int(lines[s + 1].split()[0])
         except (IndexError, ValueError):
-            raise InputError(f"{p}: frame {f} (line {s + 2}): truncated or malformed: expected the timestep number") from None
+            raise InputError(
+                f"{p}: frame {f} (line {s + 2}): truncated or malformed: expected the timestep number"
+            ) from None
         need(s + 2, "ITEM: NUMBER OF ATOMS")
         try:
             n = int(lines[s + 3].split()[0])
         except (IndexError, ValueError):
-            raise InputError(f"{p}: frame {f} (line {s + 4}): truncated or malformed: expected the number of atoms") from None
+            raise InputError(
+                f"{p}: frame {f} (line {s + 4}): truncated or malformed: expected the number of atoms"
+            ) from None
         need(s + 4, "ITEM: BOX BOUNDS")
         need(s + 8, "ITEM: ATOMS")
         cols = lines[s + 8].split()[2:]
         missing = [c for c in ("x", "y", "z") if c not in cols]
         if missing:
-            raise InputError(f"{p}: frame {f} (line {s + 9}): ITEM: ATOMS lacks column{'s' if len(missing) > 1 else ''} "
-                             f"{', '.join(missing)}; need id x y z [radius] (unscaled coordinates, m), got {' '.join(cols) or 'none'}")
+            raise InputError(
+                f"{p}: frame {f} (line {s + 9}): ITEM: ATOMS lacks column{'s' if len(missing) > 1 else ''} "
+                f"{', '.join(missing)}; need id x y z [radius] (unscaled coordinates, m), got {' '.join(cols) or 'none'}"
+            )
         if columns0 is None:
             columns0 = cols
         elif cols != columns0:
-            raise InputError(f"{p}: frame {f} (line {s + 9}): columns {' '.join(cols)} differ from frame 0's {' '.join(columns0)}")
+            raise InputError(
+                f"{p}: frame {f} (line {s + 9}): columns {' '.join(cols)} differ from frame 0's {' '.join(columns0)}"
+            )
         a = s + 9
         end = starts[f + 1] if f + 1 < len(starts) else len(lines)
         body = lines[a:end]
         while body and not body[-1].strip():
             body.pop()
         if len(body) != n:
-            raise InputError(f"{p}: frame {f} (line {a + 1}): truncated: NUMBER OF ATOMS says {n}, found {len(body)} atom lines")
+            raise InputError(
+                f"{p}: frame {f} (line {a + 1}): truncated: NUMBER OF ATOMS says {n}, found {len(body)} atom lines"
+            )
         if n == 0:
             times.append(step)
             continue
@@ -207,7 +224,9 @@ def read_lammps_dump(path: str | os.PathLike, text: str | None = None) -> Partic
         if len(cells) != n * len(cols):
             counts = [len(b.split()) for b in body]
             k = next(i for i, c in enumerate(counts) if c != len(cols))
-            raise InputError(f"{p}: frame {f} (line {a + k + 1}): expected {len(cols)} values ({' '.join(cols)}), got {counts[k]}")
+            raise InputError(
+                f"{p}: frame {f} (line {a + k + 1}): expected {len(cols)} values ({' '.join(cols)}), got {counts[k]}"
+            )
         nc = len(cols)
         arr = _floats(cells, p, lambda i: f"frame {f} (line {a + i // nc + 1}), column {cols[i % nc]}").reshape(n, nc)
         pos.append(arr[:, [cols.index("x"), cols.index("y"), cols.index("z")]])
@@ -218,8 +237,12 @@ def read_lammps_dump(path: str | os.PathLike, text: str | None = None) -> Partic
     if not pos:
         raise InputError(f"{p}: every frame has 0 atoms")
     return ParticleData(
-        kind="lammps", source=str(p), positions=np.concatenate(pos), frame=np.concatenate(frame),
-        times=np.asarray(times, np.float64), radius=np.concatenate(rad) if rad else None,
+        kind="lammps",
+        source=str(p),
+        positions=np.concatenate(pos),
+        frame=np.concatenate(frame),
+        times=np.asarray(times, np.float64),
+        radius=np.concatenate(rad) if rad else None,
         weight=None,
     )
 
@@ -235,8 +258,10 @@ def _csv_table(p: Path, text: str, required: tuple[str, ...], optional: tuple[st
     cols = [c.strip().lower() for c in lines[h].split(",")]
     missing = [c for c in required if c not in cols]
     if missing:
-        raise InputError(f"{p}: line {h + 1}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-                         f"the header must name {what}, got {', '.join(cols)}")
+        raise InputError(
+            f"{p}: line {h + 1}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"the header must name {what}, got {', '.join(cols)}"
+        )
     rows = keep[1:]
     if not rows:
         raise InputError(f"{p}: no data lines after the header (line {h + 1})")
@@ -245,8 +270,12 @@ def _csv_table(p: Path, text: str, required: tuple[str, ...], optional: tuple[st
     cells = ",".join(body).split(",")
     if len(cells) != len(rows) * nc:
         k = next(j for j, b in enumerate(body) if b.count(",") != nc - 1)
-        raise InputError(f"{p}: line {rows[k] + 1}: expected {nc} cells ({', '.join(cols)}), got {body[k].count(',') + 1}")
-    arr = _floats([c.strip() for c in cells], p, lambda i: f"line {rows[i // nc] + 1}, column {cols[i % nc]}").reshape(len(rows), nc)
+        raise InputError(
+            f"{p}: line {rows[k] + 1}: expected {nc} cells ({', '.join(cols)}), got {body[k].count(',') + 1}"
+        )
+    arr = _floats([c.strip() for c in cells], p, lambda i: f"line {rows[i // nc] + 1}, column {cols[i % nc]}").reshape(
+        len(rows), nc
+    )
     return cols, arr, rows
 
 
@@ -254,7 +283,9 @@ def read_csv_snapshots(path: str | os.PathLike, text: str | None = None) -> Part
     """Read CSV snapshots (header ``t,id,x,y,z[,radius]``; one frame per distinct t)."""
     p = Path(path)
     text = _read_text(p) if text is None else text
-    cols, arr, _ = _csv_table(p, text, ("t", "id", "x", "y", "z"), ("radius",), "t, id, x, y, z and optionally radius (SI units)")
+    cols, arr, _ = _csv_table(
+        p, text, ("t", "id", "x", "y", "z"), ("radius",), "t, id, x, y, z and optionally radius (SI units)"
+    )
     t = arr[:, cols.index("t")]
     times, frame = np.unique(t, return_inverse=True)
     pos = arr[:, [cols.index("x"), cols.index("y"), cols.index("z")]]
@@ -272,13 +303,17 @@ def read_tracer(path: str | os.PathLike, text: str | None = None, n_blocks: int 
     n = arr.shape[0]
     need = max(MIN_TRACER_POINTS, MIN_POINTS_PER_BLOCK * n_blocks)
     if n < need:
-        raise InputError(f"{p}: {n} tracer location{'s' if n != 1 else ''}, too few for an occupancy field: at least {need} needed "
-                         f"({n_blocks} time blocks of at least {MIN_POINTS_PER_BLOCK})")
+        raise InputError(
+            f"{p}: {n} tracer location{'s' if n != 1 else ''}, too few for an occupancy field: at least {need} needed "
+            f"({n_blocks} time blocks of at least {MIN_POINTS_PER_BLOCK})"
+        )
     t = arr[:, cols.index("t")]
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0)) + 1
-        raise InputError(f"{p}: line {rows[k] + 1}: t = {float(t[k])!r} s does not increase (previous {float(t[k - 1])!r} s); a trajectory must be in time order")
+        raise InputError(
+            f"{p}: line {rows[k] + 1}: t = {float(t[k])!r} s does not increase (previous {float(t[k - 1])!r} s); a trajectory must be in time order"
+        )
     w = np.empty(n)
     w[1:-1] = 0.5 * (t[2:] - t[:-2])
     w[0], w[-1] = 0.5 * dt[0], 0.5 * dt[-1]
@@ -287,10 +322,14 @@ def read_tracer(path: str | os.PathLike, text: str | None = None, n_blocks: int 
     counts = np.bincount(block, minlength=n_blocks)
     if counts.min() < MIN_POINTS_PER_BLOCK:
         b = int(np.argmin(counts))
-        raise InputError(f"{p}: time block {b} ({edges[b]:g} to {edges[b + 1]:g} s) has {counts[b]} tracer locations, "
-                         f"fewer than {MIN_POINTS_PER_BLOCK}: the trajectory has a gap; use fewer blocks")
+        raise InputError(
+            f"{p}: time block {b} ({edges[b]:g} to {edges[b + 1]:g} s) has {counts[b]} tracer locations, "
+            f"fewer than {MIN_POINTS_PER_BLOCK}: the trajectory has a gap; use fewer blocks"
+        )
     pos = arr[:, [cols.index("x"), cols.index("y"), cols.index("z")]]
-    return ParticleData(kind="tracer", source=str(p), positions=pos, frame=block.astype(np.int64), times=edges[:-1], weight=w)
+    return ParticleData(
+        kind="tracer", source=str(p), positions=pos, frame=block.astype(np.int64), times=edges[:-1], weight=w
+    )
 
 
 # --------------------------------------------------------------------------- photo
@@ -308,7 +347,9 @@ def read_image(path: str | os.PathLike, centre_px=None, radius_px=None) -> Parti
         cx, cy = (float(v) for v in centre_px)
         r = float(radius_px)
     except (TypeError, ValueError):
-        raise InputError(f"{p}: centre_px must be (column, row) and radius_px a number, got {centre_px!r}, {radius_px!r}") from None
+        raise InputError(
+            f"{p}: centre_px must be (column, row) and radius_px a number, got {centre_px!r}, {radius_px!r}"
+        ) from None
     if not r > 2:
         raise InputError(f"{p}: radius_px = {r:g}: must be > 2 pixels")
     from skimage import color, io
@@ -318,7 +359,9 @@ def read_image(path: str | os.PathLike, centre_px=None, radius_px=None) -> Parti
     except FileNotFoundError:
         raise InputError(f"{p}: file not found") from None
     except Exception as err:  # noqa: BLE001 (any decoder error: one line)
-        raise InputError(f"{p}: cannot read the image ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})") from None
+        raise InputError(
+            f"{p}: cannot read the image ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
+        ) from None
     img = np.asarray(img)
     if img.ndim == 3:
         if img.shape[2] == 4:
@@ -331,10 +374,20 @@ def read_image(path: str | os.PathLike, centre_px=None, radius_px=None) -> Parti
         img = img / (65535.0 if img.max() > 255 else 255.0)
     h, w = img.shape
     if cx - r < 0 or cy - r < 0 or cx + r > w - 1 or cy + r > h - 1:
-        raise InputError(f"{p}: the drum circle (centre column {cx:g}, row {cy:g}, radius {r:g} px) lies outside "
-                         f"the {w} x {h} px image: columns {cx - r:g} to {cx + r:g} and rows {cy - r:g} to {cy + r:g} must lie in 0 to {w - 1} and 0 to {h - 1}")
-    return ParticleData(kind="image", source=str(p), positions=np.zeros((0, 3)), frame=np.zeros(0, np.int64),
-                        times=np.zeros(1), image=img, centre_px=(cx, cy), radius_px=r)
+        raise InputError(
+            f"{p}: the drum circle (centre column {cx:g}, row {cy:g}, radius {r:g} px) lies outside "
+            f"the {w} x {h} px image: columns {cx - r:g} to {cx + r:g} and rows {cy - r:g} to {cy + r:g} must lie in 0 to {w - 1} and 0 to {h - 1}"
+        )
+    return ParticleData(
+        kind="image",
+        source=str(p),
+        positions=np.zeros((0, 3)),
+        frame=np.zeros(0, np.int64),
+        times=np.zeros(1),
+        image=img,
+        centre_px=(cx, cy),
+        radius_px=r,
+    )
 
 
 # --------------------------------------------------------------------------- dispatch

@@ -10,7 +10,8 @@ import jax
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ._axial import axial_profile, chou_lee, fit_chou_lee, V_disp as _V_disp
+from ._axial import V_disp as _V_disp
+from ._axial import axial_profile, chou_lee, fit_chou_lee
 from ._params import Inputs, Lambda
 from ._surface import SolverSettings, surface_curve, surface_curve_at
 
@@ -27,12 +28,22 @@ def plot_azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings(), 
     """
     ax = ax or plt.subplots(figsize=(5.2, 5))[1]
     R = float(inputs.radius)
-    if solved is not None and all(k in solved for k in ("x_mid", "y_mid", "solver_tier")) and np.isfinite(solved["y_mid"]):
+    if (
+        solved is not None
+        and all(k in solved for k in ("x_mid", "y_mid", "solver_tier"))
+        and np.isfinite(solved["y_mid"])
+    ):
         d = float(np.sign(solved["y_mid"]) * np.hypot(solved["x_mid"], solved["y_mid"]) / R)
         tier = int(solved["solver_tier"]) if settings.fallback else 0
-        pts = np.asarray(_curve_at(d, Lambda(inputs), inputs.friction, tier=tier, n_points=401, settings=settings)) * R * 100
+        pts = (
+            np.asarray(_curve_at(d, Lambda(inputs), inputs.friction, tier=tier, n_points=401, settings=settings))
+            * R
+            * 100
+        )
     else:
-        pts = np.asarray(_curve(Lambda(inputs), inputs.friction, inputs.fill, n_points=401, settings=settings)) * R * 100
+        pts = (
+            np.asarray(_curve(Lambda(inputs), inputs.friction, inputs.fill, n_points=401, settings=settings)) * R * 100
+        )
     phi = np.linspace(0, 2 * np.pi, 400)
     ax.plot(R * 100 * np.cos(phi), R * 100 * np.sin(phi), color="0.3", lw=1.5)
     a0 = np.arctan2(pts[-1, 1], pts[-1, 0]) % (2 * np.pi)
@@ -43,9 +54,13 @@ def plot_azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings(), 
     ax.plot(pts[:, 0], pts[:, 1], color="crimson", lw=2, label=label or "free surface, Eq. [3]")
     i_mid = np.argmin(np.hypot(pts[:, 0], pts[:, 1]))
     ax.plot(*pts[i_mid], "o", color="navy")
-    ax.annotate(f"$y_{{mid}}$ = {pts[i_mid, 1]:.2f} cm", pts[i_mid], xytext=(8, -14), textcoords="offset points", color="navy")
+    ax.annotate(
+        f"$y_{{mid}}$ = {pts[i_mid, 1]:.2f} cm", pts[i_mid], xytext=(8, -14), textcoords="offset points", color="navy"
+    )
     ax.plot(*pts[-1], "s", color="darkgreen")
-    ax.annotate(f"$y_{{end}}$ = {pts[-1, 1]:.2f} cm", pts[-1], xytext=(-70, 10), textcoords="offset points", color="darkgreen")
+    ax.annotate(
+        f"$y_{{end}}$ = {pts[-1, 1]:.2f} cm", pts[-1], xytext=(-70, 10), textcoords="offset points", color="darkgreen"
+    )
     ax.axhline(0, color="0.8", lw=0.5)
     ax.axvline(0, color="0.8", lw=0.5)
     ax.set_aspect("equal")
@@ -65,12 +80,20 @@ def plot_axial(inputs: Inputs, y_mid: float, y_end: float, ax=None, n_z: int = 1
     y_c, a_z = (float(v) for v in fit_chou_lee(z, y, L))
     ax.plot(z * 100, y * 100, color="crimson", lw=2, label="Eq. [2] (this model)")
     zz = z[::5]
-    ax.plot(zz * 100, np.asarray(chou_lee(zz, y_c, a_z, L)) * 100, "o", mfc="none", color="navy",
-            label=f"Eq. [1] fit: $y_c$ = {y_c*100:.2f} cm, $\\alpha_z$ = {a_z:.3g} 1/m")
+    ax.plot(
+        zz * 100,
+        np.asarray(chou_lee(zz, y_c, a_z, L)) * 100,
+        "o",
+        mfc="none",
+        color="navy",
+        label=f"Eq. [1] fit: $y_c$ = {y_c * 100:.2f} cm, $\\alpha_z$ = {a_z:.3g} 1/m",
+    )
     vd = float(_V_disp(y_mid, y_end, R, L))
-    ax.annotate("", xy=(L * 100, y[0] * 100), xytext=(L * 100, (y[0] - vd) * 100), arrowprops=dict(arrowstyle="<->", color="k"))
+    ax.annotate(
+        "", xy=(L * 100, y[0] * 100), xytext=(L * 100, (y[0] - vd) * 100), arrowprops=dict(arrowstyle="<->", color="k")
+    )
     ax.hlines((y[0] - vd) * 100, L * 50, L * 100, colors="0.5", linestyles=":")
-    ax.text(L * 100 * 0.95, (y[0] - vd / 2) * 100, f"$V_{{disp}}$ = {vd*100:.3f} cm", ha="right", va="center")
+    ax.text(L * 100 * 0.95, (y[0] - vd / 2) * 100, f"$V_{{disp}}$ = {vd * 100:.3f} cm", ha="right", va="center")
     ax.set_xlabel("axial position z (cm)")
     ax.set_ylabel("surface height above drum bottom y (cm)")
     ax.set_title("Axial surface profile")
@@ -91,8 +114,13 @@ def plot_sweep(results, output: str, ax=None):
         ys = y.reshape(shape)
         others = np.moveaxis(ys, 0, -1).reshape(-1, shape[0])
         ox = np.moveaxis(xs, 0, -1).reshape(-1, shape[0])
-        labels = [", ".join(f"{k.split('.')[-1]}={results.varying[k].reshape(shape)[(0,) + idx]:g}" for k, idx in zip(keys[1:], [idx] * (len(keys) - 1)))
-                  for idx in np.ndindex(*shape[1:])]
+        labels = [
+            ", ".join(
+                f"{k.split('.')[-1]}={results.varying[k].reshape(shape)[(0,) + idx]:g}"
+                for k, idx in zip(keys[1:], [idx] * (len(keys) - 1))
+            )
+            for idx in np.ndindex(*shape[1:])
+        ]
         for xi, yi, lab in zip(ox, others, labels):
             ax.plot(xi, yi * scale, "o-", ms=3, label=lab)
         if len(labels) <= 8:
@@ -105,9 +133,17 @@ def plot_sweep(results, output: str, ax=None):
     return ax
 
 
-_INPUT_UNITS = {"radius": "m", "length": "m", "particle_density": "kg/m^3", "particle_diameter": "m",
-                "layer_depth": "particle diameters", "repose_angle": "deg", "granular_viscosity": "Pa s",
-                "speed": "rad/s", "gravity": "m/s^2"}
+_INPUT_UNITS = {
+    "radius": "m",
+    "length": "m",
+    "particle_density": "kg/m^3",
+    "particle_diameter": "m",
+    "layer_depth": "particle diameters",
+    "repose_angle": "deg",
+    "granular_viscosity": "Pa s",
+    "speed": "rad/s",
+    "gravity": "m/s^2",
+}
 
 
 def _input_label(key: str) -> str:
@@ -116,7 +152,11 @@ def _input_label(key: str) -> str:
 
 
 def _unit(output: str) -> tuple[float, str]:
-    if output.startswith(("azimuthal.", "axial.")) and not output.endswith(("fill", "newton_steps", "solver_tier")) or output == "chou_lee.y_c":
+    if (
+        output.startswith(("azimuthal.", "axial."))
+        and not output.endswith(("fill", "newton_steps", "solver_tier"))
+        or output == "chou_lee.y_c"
+    ):
         return 100.0, "cm"
     if output == "chou_lee.alpha_z":
         return 1.0, "1/m"
@@ -133,20 +173,29 @@ def scene_figures(results) -> dict[str, plt.Figure]:
         inputs = jax.tree_util.tree_map(lambda a: a[0], scene.inputs())
         fig, ax = plt.subplots(figsize=(5.2, 5))
         keys = ("x_mid", "y_mid", "solver_tier")
-        solved = ({k: float(results[f"azimuthal.{k}"][0]) for k in keys}
-                  if all(f"azimuthal.{k}" in results.outputs for k in keys) else None)
+        solved = (
+            {k: float(results[f"azimuthal.{k}"][0]) for k in keys}
+            if all(f"azimuthal.{k}" in results.outputs for k in keys)
+            else None
+        )
         plot_azimuthal(inputs, scene.settings, ax, solved=solved)
         fig.tight_layout()
         figs["azimuthal.png"] = fig
         if "axial" in scene.effects or "chou_lee" in scene.effects:
             fig, ax = plt.subplots(figsize=(6.4, 4.2))
-            plot_axial(inputs, float(results["azimuthal.y_mid"][0]) if "azimuthal.y_mid" in results.outputs else _ymid(inputs, scene),
-                       float(results["azimuthal.y_end"][0]) if "azimuthal.y_end" in results.outputs else _yend(inputs, scene), ax,
-                       scene.axial_points)
+            plot_axial(
+                inputs,
+                float(results["azimuthal.y_mid"][0]) if "azimuthal.y_mid" in results.outputs else _ymid(inputs, scene),
+                float(results["azimuthal.y_end"][0]) if "azimuthal.y_end" in results.outputs else _yend(inputs, scene),
+                ax,
+                scene.axial_points,
+            )
             fig.tight_layout()
             figs["axial.png"] = fig
         return figs
-    wanted = [k for k in ("azimuthal.y_mid", "azimuthal.y_end", "axial.V_disp", "chou_lee.alpha_z") if k in results.outputs]
+    wanted = [
+        k for k in ("azimuthal.y_mid", "azimuthal.y_end", "axial.V_disp", "chou_lee.alpha_z") if k in results.outputs
+    ]
     fig, axes = plt.subplots(1, len(wanted), figsize=(4.2 * len(wanted), 3.8), squeeze=False)
     for ax, out in zip(axes[0], wanted):
         plot_sweep(results, out, ax)

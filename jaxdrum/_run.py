@@ -64,6 +64,10 @@ def run_scene(scene: Scene | str | None = None, progress: bool | None = None) ->
     flat = _flatten(raw)
     status = np.array([STATUS_NAMES.get(int(s), "unknown") for s in status_codes], dtype=object)
     return Results(
-        scene=scene, outputs=flat, varying=scene.swept_values(), status=status, regime=regime(flat["froude"]),
+        scene=scene,
+        outputs=flat,
+        varying=scene.swept_values(),
+        status=status,
+        regime=regime(flat["froude"]),
         warnings=validity_warnings(inputs),
     )

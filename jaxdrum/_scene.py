@@ -19,15 +19,16 @@ import dataclasses
 import math
 import os
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from ._errors import InputError, did_you_mean
 from ._model import EFFECTS, normalise_effects
 from ._params import ALIASES, INPUT_FIELDS, Inputs, canonical_input
-from ._surface import SolverSettings, _SOLVERS
+from ._surface import _SOLVERS, SolverSettings
 from ._validate import SCENE_KEY, Range, check_cases, check_value, number, out_of_range, show
 
 _DEFAULTS = Inputs()
@@ -37,14 +38,28 @@ _DEFAULTS = Inputs()
 INPUT_KEYS: dict[str, dict[str, str]] = {
     "drum": {"radius": "radius", "length": "length"},
     "material": {
-        "particle_density": "particle_density", "solids_fraction": "solids_fraction",
-        "particle_diameter": "particle_diameter", "layer_depth": "layer_depth",
-        "repose_angle": "repose_angle", "granular_viscosity": "granular_viscosity", "friction": "friction",
+        "particle_density": "particle_density",
+        "solids_fraction": "solids_fraction",
+        "particle_diameter": "particle_diameter",
+        "layer_depth": "layer_depth",
+        "repose_angle": "repose_angle",
+        "granular_viscosity": "granular_viscosity",
+        "friction": "friction",
     },
     "operation": {"critical_speed_fraction": "critical_speed_fraction", "speed": "speed", "fill": "fill"},
     "environment": {"gravity": "gravity"},
 }
-SIMULATE_KEYS = ("effects", "sensitivities", "accuracy", "solver", "n_steps", "rtol", "settings", "axial_points", "chunk_size")
+SIMULATE_KEYS = (
+    "effects",
+    "sensitivities",
+    "accuracy",
+    "solver",
+    "n_steps",
+    "rtol",
+    "settings",
+    "axial_points",
+    "chunk_size",
+)
 #: keys of ``[simulate.settings]``: every field of ``SolverSettings`` (results.json writes them all,
 #: so that a run's resolved scene reruns with exactly its settings)
 SETTINGS_KEYS = tuple(f.name for f in dataclasses.fields(SolverSettings))
@@ -80,7 +95,9 @@ def _unknown_key(table: str, key: str, options) -> InputError:
         hint = f" (did you mean {full!r}?); {full} belongs in [{_TABLE_OF[full]}]"
     else:
         hint = did_you_mean(key, options, ALIASES)
-    return InputError(f"{where}: unknown key{hint}; valid keys{f' of [{table}]' if table else ''}: {', '.join(options)}")
+    return InputError(
+        f"{where}: unknown key{hint}; valid keys{f' of [{table}]' if table else ''}: {', '.join(options)}"
+    )
 
 
 def _scalar(key: str, value) -> float:
@@ -88,7 +105,7 @@ def _scalar(key: str, value) -> float:
     if isinstance(value, list):
         raise InputError(
             f"{key} = {show(value)}: must be a number, got a list; to vary it, list its values in [sweep] "
-            f"as \"{key}\" = [...]"
+            f'as "{key}" = [...]'
         )
     return number(key, value)
 
@@ -229,8 +246,11 @@ def _parse_simulate(table: Mapping) -> dict:
             raise InputError(str(err)) from None
     if "sensitivities" in table:
         sens = table["sensitivities"]
-        sens = list(INPUT_FIELDS) if sens == "all" else _names(
-            "simulate.sensitivities", sens, '"all" or input names (e.g. ["eta", "mu", "omega"])')
+        sens = (
+            list(INPUT_FIELDS)
+            if sens == "all"
+            else _names("simulate.sensitivities", sens, '"all" or input names (e.g. ["eta", "mu", "omega"])')
+        )
         fields = []
         for s in sens:
             try:
@@ -240,7 +260,11 @@ def _parse_simulate(table: Mapping) -> dict:
         if len(set(fields)) != len(fields):
             raise InputError(f"simulate.sensitivities = {show(sens)}: names the same input twice")
         out["sensitivities"] = tuple(sens)
-    settings = ACCURACY[_choice("simulate.accuracy", table["accuracy"], ACCURACY)] if "accuracy" in table else ACCURACY["default"]
+    settings = (
+        ACCURACY[_choice("simulate.accuracy", table["accuracy"], ACCURACY)]
+        if "accuracy" in table
+        else ACCURACY["default"]
+    )
     changes: dict[str, Any] = {}
     if "solver" in table:
         changes["solver"] = _choice("simulate.solver", table["solver"], tuple(_SOLVERS))
@@ -266,7 +290,8 @@ def _parse_simulate(table: Mapping) -> dict:
         if "chou_lee" not in out.get("effects", EFFECTS):
             raise InputError(
                 f"simulate.axial_points = {out['axial_points']}: only the chou_lee effect uses it, and simulate.effects "
-                "leaves chou_lee out; remove it or add \"chou_lee\" to the effects")
+                'leaves chou_lee out; remove it or add "chou_lee" to the effects'
+            )
     if "chunk_size" in table:
         out["chunk_size"] = _integer("simulate.chunk_size", table["chunk_size"], 1, 1 << 20)
     return out
@@ -319,29 +344,33 @@ def _sweep_entries(table: Mapping) -> dict[str, Any]:
 def _parse_sweep(table: Mapping) -> tuple[str, dict[str, list[float]]]:
     mode = table.get("mode", "grid")
     if mode not in ("grid", "zip"):
-        raise InputError(f"sweep.mode = {show(mode)}: must be \"grid\" or \"zip\"")
+        raise InputError(f'sweep.mode = {show(mode)}: must be "grid" or "zip"')
     sweep: dict[str, list[float]] = {}
     for key, values in _sweep_entries(table).items():
         if key not in SWEEPABLE:
             short = key.rsplit(".", 1)[-1]
             short = ALIASES.get(short, short)
-            hint = f" (did you mean {_TABLE_OF[short] + '.' + short!r}?)" if short in _TABLE_OF else did_you_mean(key, SWEEPABLE)
-            raise InputError(f"sweep.\"{key}\": not a sweepable key{hint}; valid keys: {', '.join(SWEEPABLE)}")
+            hint = (
+                f" (did you mean {_TABLE_OF[short] + '.' + short!r}?)"
+                if short in _TABLE_OF
+                else did_you_mean(key, SWEEPABLE)
+            )
+            raise InputError(f'sweep."{key}": not a sweepable key{hint}; valid keys: {", ".join(SWEEPABLE)}')
         if not isinstance(values, list) or not values:
-            raise InputError(f"sweep.\"{key}\" = {show(values)}: must be a non-empty list of numbers")
+            raise InputError(f'sweep."{key}" = {show(values)}: must be a non-empty list of numbers')
         sweep[key] = []
         for i, v in enumerate(values):
-            label = f"sweep.\"{key}\"[{i}]"
+            label = f'sweep."{key}"[{i}]'
             sweep[key].append(number(label, v))
             _check_key(key, v, label)
     if all(k in sweep for k in SPEED_KEYS):
-        raise InputError("sweep: give either \"operation.speed\" or \"operation.critical_speed_fraction\", not both")
+        raise InputError('sweep: give either "operation.speed" or "operation.critical_speed_fraction", not both')
     if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
         lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
-        raise InputError(f"sweep: mode \"zip\" needs lists of equal length, got {lens}")
+        raise InputError(f'sweep: mode "zip" needs lists of equal length, got {lens}')
     n = math.prod(len(v) for v in sweep.values()) if mode == "grid" else len(next(iter(sweep.values()), []))
     if n > MAX_CASES:
-        raise InputError(f"sweep: {n} cases (mode \"{mode}\"), more than the limit of {MAX_CASES}; split the sweep")
+        raise InputError(f'sweep: {n} cases (mode "{mode}"), more than the limit of {MAX_CASES}; split the sweep')
     return mode, sweep
 
 
@@ -365,9 +394,13 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
             continue
         if tname not in tables:
             if not isinstance(table, dict):
-                where = f"put it in [{_TABLE_OF[tname]}]" if tname in _TABLE_OF else f"valid tables: {', '.join(tables)}"
+                where = (
+                    f"put it in [{_TABLE_OF[tname]}]" if tname in _TABLE_OF else f"valid tables: {', '.join(tables)}"
+                )
                 raise InputError(f"{tname} = {show(table)}: values belong in a table, not at the top level; {where}")
-            raise InputError(f"[{tname}]: unknown table{did_you_mean(tname, tables)}; valid tables: {', '.join(tables)}")
+            raise InputError(
+                f"[{tname}]: unknown table{did_you_mean(tname, tables)}; valid tables: {', '.join(tables)}"
+            )
         if not isinstance(table, dict):
             raise InputError(f"{tname} = {show(table)}: must be a table [{tname}]")
         if tname == "simulate":
@@ -384,7 +417,9 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
     speeds = [k for k in SPEED_KEYS if k in given or k in sweep]
     if len(speeds) > 1:
         got = ", ".join(f"{k} = {show(given[k])}" if k in given else f"{k} swept" for k in speeds)
-        raise InputError(f"operation: give exactly one of speed (rad/s) and critical_speed_fraction, not both (got {got})")
+        raise InputError(
+            f"operation: give exactly one of speed (rad/s) and critical_speed_fraction, not both (got {got})"
+        )
     for key in sweep:
         if key in given:
             raise InputError(f"{key} = {show(given[key])} is also swept in [sweep]; give one or the other")

@@ -14,7 +14,8 @@ import dataclasses
 import difflib
 import time
 import warnings
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -59,11 +60,11 @@ def ishigami_model(a: float = 7.0, b: float = 0.1, chunk_size: int = 4096) -> Mo
         chunk = max(1, min(chunk_size, n))
         out = []
         for lo in range(0, n, chunk):
-            block = X[lo:lo + chunk]
+            block = X[lo : lo + chunk]
             pad = chunk - block.shape[0]
             if pad:
                 block = np.concatenate([block, np.repeat(block[:1], pad, axis=0)])
-            out.append(np.asarray(f(block))[:chunk - pad])
+            out.append(np.asarray(f(block))[: chunk - pad])
         return {"y": np.concatenate(out)}
 
     return model
@@ -110,10 +111,20 @@ class SobolResult:
         for o in self.outputs:
             for i, n in enumerate(self.names):
                 s1, c1, st, ct = (float(d[o][i]) for d in (self.S1, self.S1_conf, self.ST, self.ST_conf))
-                rows.append({
-                    "output": o, "input": n, "S1": s1, "S1_conf": c1, "ST": st, "ST_conf": ct,
-                    "S1_low": s1 - c1, "S1_high": s1 + c1, "ST_low": st - ct, "ST_high": st + ct,
-                })
+                rows.append(
+                    {
+                        "output": o,
+                        "input": n,
+                        "S1": s1,
+                        "S1_conf": c1,
+                        "ST": st,
+                        "ST_conf": ct,
+                        "S1_low": s1 - c1,
+                        "S1_high": s1 + c1,
+                        "ST_low": st - ct,
+                        "ST_high": st + ct,
+                    }
+                )
         return rows
 
     def dominant(self, output: str, index: str = "ST") -> str:
@@ -124,18 +135,30 @@ class SobolResult:
         """JSON-ready content: ranges, sample sizes, timing, and the indices by output and input."""
         out: dict[str, Any] = {
             "ranges": {n: list(b) for n, b in zip(self.names, self.bounds)},
-            "n_base": self.n_base, "n_samples": self.n_samples, "conf_level": self.conf_level,
-            "num_resamples": self.num_resamples, "seconds": self.seconds, "indices": {},
+            "n_base": self.n_base,
+            "n_samples": self.n_samples,
+            "conf_level": self.conf_level,
+            "num_resamples": self.num_resamples,
+            "seconds": self.seconds,
+            "indices": {},
         }
         for o in self.outputs:
             d = {"mean": self.mean[o], "std": self.std[o]}
             for key in ("S1", "S1_conf", "ST", "ST_conf"):
                 d[key] = {n: _finite_or_none(v) for n, v in zip(self.names, getattr(self, key)[o])}
             if self.S2 is not None:
-                d["S2"] = {f"{a}:{b}": _finite_or_none(self.S2[o][i, j]) for i, a in enumerate(self.names)
-                           for j, b in enumerate(self.names) if j > i}
-                d["S2_conf"] = {f"{a}:{b}": _finite_or_none(self.S2_conf[o][i, j]) for i, a in enumerate(self.names)
-                                for j, b in enumerate(self.names) if j > i}
+                d["S2"] = {
+                    f"{a}:{b}": _finite_or_none(self.S2[o][i, j])
+                    for i, a in enumerate(self.names)
+                    for j, b in enumerate(self.names)
+                    if j > i
+                }
+                d["S2_conf"] = {
+                    f"{a}:{b}": _finite_or_none(self.S2_conf[o][i, j])
+                    for i, a in enumerate(self.names)
+                    for j, b in enumerate(self.names)
+                    if j > i
+                }
             out["indices"][o] = d
         return out
 
@@ -211,36 +234,60 @@ def sobol_indices(
             raise ValueError(f"output {o!r} is not finite at {bad.size} of {y.size} samples (first at {at})")
         mean[o], std[o] = float(y.mean()), float(y.std())
         if std[o] == 0.0:
-            warnings.warn(f"output {o!r} does not vary over the ranges; its Sobol indices are undefined (NaN)")
+            warnings.warn(
+                f"output {o!r} does not vary over the ranges; its Sobol indices are undefined (NaN)", stacklevel=2
+            )
             nan = np.full(len(ranges), np.nan)
             S1[o], S1c[o], ST[o], STc[o] = nan, nan, nan, nan
             S2[o] = S2c[o] = np.full((len(ranges),) * 2, np.nan)
             continue
         with np.errstate(divide="ignore", invalid="ignore"):
             si = sobol_analyzer.analyze(
-                problem, y, calc_second_order=second_order, num_resamples=num_resamples,
-                conf_level=conf_level, print_to_console=False, seed=seed,
+                problem,
+                y,
+                calc_second_order=second_order,
+                num_resamples=num_resamples,
+                conf_level=conf_level,
+                print_to_console=False,
+                seed=seed,
             )
         S1[o], S1c[o], ST[o], STc[o] = (np.asarray(si[k], float) for k in ("S1", "S1_conf", "ST", "ST_conf"))
         if second_order:
             S2[o], S2c[o] = np.asarray(si["S2"], float), np.asarray(si["S2_conf"], float)
     t3 = time.perf_counter()
     return SobolResult(
-        names=tuple(problem["names"]), bounds=tuple(tuple(b) for b in problem["bounds"]), outputs=outputs,
-        S1=S1, S1_conf=S1c, ST=ST, ST_conf=STc, n_base=int(n_base), n_samples=int(X.shape[0]),
-        conf_level=float(conf_level), num_resamples=int(num_resamples),
+        names=tuple(problem["names"]),
+        bounds=tuple(tuple(b) for b in problem["bounds"]),
+        outputs=outputs,
+        S1=S1,
+        S1_conf=S1c,
+        ST=ST,
+        ST_conf=STc,
+        n_base=int(n_base),
+        n_samples=int(X.shape[0]),
+        conf_level=float(conf_level),
+        num_resamples=int(num_resamples),
         seconds={"sample": t1 - t0, "evaluate": t2 - t1, "analyze": t3 - t2},
-        mean=mean, std=std, S2=S2 if second_order else None, S2_conf=S2c if second_order else None,
+        mean=mean,
+        std=std,
+        S2=S2 if second_order else None,
+        S2_conf=S2c if second_order else None,
     )
 
 
 # --------------------------------------------------------------------------- the drum model
 #: Output name -> (effect group, units). Dotted names ``group.name`` are accepted too.
 OUTPUTS = {
-    "y_mid": ("azimuthal", "m"), "y_end": ("azimuthal", "m"), "x_mid": ("azimuthal", "m"),
-    "x_end": ("azimuthal", "m"), "x_start": ("azimuthal", "m"), "y_start": ("azimuthal", "m"),
-    "V_disp": ("axial", "m"), "y_center": ("axial", "m"),
-    "y_c": ("chou_lee", "m"), "alpha_z": ("chou_lee", "1/m"),
+    "y_mid": ("azimuthal", "m"),
+    "y_end": ("azimuthal", "m"),
+    "x_mid": ("azimuthal", "m"),
+    "x_end": ("azimuthal", "m"),
+    "x_start": ("azimuthal", "m"),
+    "y_start": ("azimuthal", "m"),
+    "V_disp": ("axial", "m"),
+    "y_center": ("axial", "m"),
+    "y_c": ("chou_lee", "m"),
+    "alpha_z": ("chou_lee", "1/m"),
     "Lambda": (None, "-"),
 }
 
@@ -271,13 +318,17 @@ def scene_model(scene, outputs: tuple[str, ...] | None = None, progress: bool | 
 
     outputs = tuple(output_name(o) for o in (outputs or sensitivity_outputs(scene.effects)))
     groups = {OUTPUTS[o][0] for o in outputs}
-    effects = ["azimuthal"] + [e for e in ("axial", "chou_lee") if e in groups or (e == "axial" and "chou_lee" in groups)]
+    effects = ["azimuthal"] + [
+        e for e in ("axial", "chou_lee") if e in groups or (e == "axial" and "chou_lee" in groups)
+    ]
     fn = compiled_simulator(tuple(effects), (), scene.settings, scene.axial_points, True)
 
     def model(samples: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         from ._sweep import run_batched
 
-        cases = dataclasses.replace(scene, sweep={k: np.asarray(v, np.float64) for k, v in samples.items()}, sweep_mode="zip")
+        cases = dataclasses.replace(
+            scene, sweep={k: np.asarray(v, np.float64) for k, v in samples.items()}, sweep_mode="zip"
+        )
         raw = run_batched(fn, cases.inputs(), scene.chunk_size, progress)
         ok = np.asarray(raw["status"]) == 0
         out = {}
@@ -317,7 +368,9 @@ def parse_ranges(table) -> dict[str, tuple[float, float]]:
     from ._validate import SCENE_KEY, check_value
 
     if not isinstance(table, dict) or not table:
-        raise InputError("[ranges]: must be a non-empty table of \"table.key\" = [lower, upper], e.g. \"material.granular_viscosity\" = [0.003, 0.009]")
+        raise InputError(
+            '[ranges]: must be a non-empty table of "table.key" = [lower, upper], e.g. "material.granular_viscosity" = [0.003, 0.009]'
+        )
     out: dict[str, tuple[float, float]] = {}
     for key, value in table.items():
         if key in SWEEPABLE:
@@ -328,28 +381,37 @@ def parse_ranges(table) -> dict[str, tuple[float, float]]:
             except ValueError:
                 by_name = {k.split(".")[1]: k for k in SWEEPABLE}
                 close = difflib.get_close_matches(key, SWEEPABLE, n=1, cutoff=0.6) or [
-                    by_name[c] for c in difflib.get_close_matches(key.rsplit(".", 1)[-1], list(by_name), n=1, cutoff=0.6)]
+                    by_name[c]
+                    for c in difflib.get_close_matches(key.rsplit(".", 1)[-1], list(by_name), n=1, cutoff=0.6)
+                ]
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise InputError(f"ranges.\"{key}\": not an input{hint}; valid keys: {', '.join(SWEEPABLE)} or aliases such as eta, mu") from None
+                raise InputError(
+                    f'ranges."{key}": not an input{hint}; valid keys: {", ".join(SWEEPABLE)} or aliases such as eta, mu'
+                ) from None
         if skey in out:
-            raise InputError(f"ranges.\"{key}\": {skey} is given twice")
-        if (not isinstance(value, list) or len(value) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise InputError(f"ranges.\"{key}\" = {value!r}: must be [lower, upper], two numbers")
+            raise InputError(f'ranges."{key}": {skey} is given twice')
+        if (
+            not isinstance(value, list)
+            or len(value) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        ):
+            raise InputError(f'ranges."{key}" = {value!r}: must be [lower, upper], two numbers')
         lo, hi = float(value[0]), float(value[1])
         if not lo < hi:
-            raise InputError(f"ranges.\"{key}\" = {value!r}: lower must be below upper")
+            raise InputError(f'ranges."{key}" = {value!r}: lower must be below upper')
         table_name, name = skey.split(".")
         for i, v in enumerate((lo, hi)):
-            label = f"ranges.\"{key}\"[{i}]"
+            label = f'ranges."{key}"[{i}]'
             if name == "critical_speed_fraction":
                 if not 0 < v < 1:
-                    raise InputError(f"{label} = {v!r}: out of range, valid range is (0, 1); at or above 1 the charge centrifuges")
+                    raise InputError(
+                        f"{label} = {v!r}: out of range, valid range is (0, 1); at or above 1 the charge centrifuges"
+                    )
             else:
                 check_value(INPUT_KEYS[table_name][name], v, label)
         out[skey] = (lo, hi)
     if "operation.speed" in out and "operation.critical_speed_fraction" in out:
-        raise InputError("ranges: give either \"operation.speed\" or \"operation.critical_speed_fraction\", not both")
+        raise InputError('ranges: give either "operation.speed" or "operation.critical_speed_fraction", not both')
     return out
 
 
@@ -367,8 +429,14 @@ def parse_sobol(table) -> SobolOptions:
             raise InputError(f"sobol.{key}: unknown key{hint}; valid keys: {', '.join(SOBOL_KEYS)}")
         if key == "samples":
             if isinstance(v, bool) or not isinstance(v, int) or not (2 <= v <= 1 << 20) or v & (v - 1):
-                near = 1 << max(1, round(np.log2(v))) if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 else 1024
-                raise InputError(f"sobol.samples = {v!r}: must be a power of 2 in [2, 1048576] (SALib's base sample count N; e.g. {near})")
+                near = (
+                    1 << max(1, round(np.log2(v)))
+                    if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+                    else 1024
+                )
+                raise InputError(
+                    f"sobol.samples = {v!r}: must be a power of 2 in [2, 1048576] (SALib's base sample count N; e.g. {near})"
+                )
         elif key == "outputs":
             if isinstance(v, str):
                 v = [v]
@@ -407,10 +475,14 @@ def load_sensitivity_scene(path):
         if scene.sweep:
             raise InputError("[sweep]: a sensitivity scene samples its [ranges]; remove the [sweep] table")
         if scene.sensitivities:
-            raise InputError("simulate.sensitivities: not used by jaxdrum sensitivity (it computes Sobol indices over "
-                             "[ranges], no local derivatives); remove it, or use jaxdrum run for local sensitivities")
+            raise InputError(
+                "simulate.sensitivities: not used by jaxdrum sensitivity (it computes Sobol indices over "
+                "[ranges], no local derivatives); remove it, or use jaxdrum run for local sensitivities"
+            )
         if "ranges" not in scene.extra:
-            raise InputError("[ranges]: missing; give the uncertain inputs as \"table.key\" = [lower, upper], e.g. \"material.granular_viscosity\" = [0.003, 0.009]")
+            raise InputError(
+                '[ranges]: missing; give the uncertain inputs as "table.key" = [lower, upper], e.g. "material.granular_viscosity" = [0.003, 0.009]'
+            )
         ranges = parse_ranges(scene.extra["ranges"])
         options = parse_sobol(scene.extra.get("sobol"))
         _check_corners(scene, ranges)
@@ -431,13 +503,21 @@ def _check_corners(scene, ranges) -> None:
         raise InputError(f"ranges: at a corner of the ranges, {str(err).replace('sweep.', '')}") from None
 
 
-def sensitivity_study(scene, ranges, options: SobolOptions = SobolOptions(), progress: bool | None = None) -> SobolResult:
+def sensitivity_study(
+    scene, ranges, options: SobolOptions = SobolOptions(), progress: bool | None = None
+) -> SobolResult:
     """Sobol indices of a scene's outputs over ``ranges`` (scene key -> (lower, upper))."""
     model = scene_model(scene, options.outputs, progress)
     try:
         return sobol_indices(
-            model, ranges, options.samples, outputs=None, second_order=options.second_order,
-            num_resamples=options.resamples, conf_level=options.conf_level, seed=options.seed,
+            model,
+            ranges,
+            options.samples,
+            outputs=None,
+            second_order=options.second_order,
+            num_resamples=options.resamples,
+            conf_level=options.conf_level,
+            seed=options.seed,
         )
     except ValueError as err:  # a failed solve inside the ranges: say so in one line
         if isinstance(err, InputError) or "not finite" not in str(err):
@@ -470,9 +550,14 @@ def plot_sobol(result: SobolResult, axes=None):
         ax.axhline(0, color="0.5", lw=0.6)
         ax.set_ylabel("Sobol index (-)")
         unit = _SCALE.get(OUTPUTS.get(o, (None, "-"))[1], (1.0, "-"))
-        ax.set_title(f"{o}: mean {result.mean[o] * unit[0]:.4g} {unit[1]}, sd {result.std[o] * unit[0]:.3g} {unit[1]}", fontsize=9)
+        ax.set_title(
+            f"{o}: mean {result.mean[o] * unit[0]:.4g} {unit[1]}, sd {result.std[o] * unit[0]:.3g} {unit[1]}",
+            fontsize=9,
+        )
         ax.legend(fontsize=8)
-    axes[0].figure.suptitle(f"Sobol indices ({result.n_samples} samples, {int(result.conf_level * 100)} % bootstrap intervals)", fontsize=10)
+    axes[0].figure.suptitle(
+        f"Sobol indices ({result.n_samples} samples, {int(result.conf_level * 100)} % bootstrap intervals)", fontsize=10
+    )
     axes[0].figure.tight_layout()
     return axes
 

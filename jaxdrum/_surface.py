@@ -226,12 +226,23 @@ class AzimuthalSurface(eqx.Module):
     fallback: jax.Array
     error: jax.Array
 
-    def scaled(self, R) -> "AzimuthalSurface":
+    def scaled(self, R) -> AzimuthalSurface:
         """Lengths multiplied by R (m); dimensionless fields unchanged."""
         return AzimuthalSurface(
-            self.x_mid * R, self.y_mid * R, self.x_end * R, self.y_end * R,
-            self.x_start * R, self.y_start * R, self.fill, self.fill_residual, self.inflection_distance * R,
-            self.branch_lengths * R, self.newton_steps, self.status, self.fallback, self.error * R,
+            self.x_mid * R,
+            self.y_mid * R,
+            self.x_end * R,
+            self.y_end * R,
+            self.x_start * R,
+            self.y_start * R,
+            self.fill,
+            self.fill_residual,
+            self.inflection_distance * R,
+            self.branch_lengths * R,
+            self.newton_steps,
+            self.status,
+            self.fallback,
+            self.error * R,
         )
 
 
@@ -305,9 +316,18 @@ def _integrate(term, y0, args, solver: str, n_steps, rtol, atol, max_steps, save
     else:
         controller, dt0, cap = dfx.ConstantStepSize(), 1.0 / n_steps, n_steps
     sol = dfx.diffeqsolve(
-        term, _solver(solver), 0.0, 1.0, dt0, y0, args=args, stepsize_controller=controller,
-        saveat=saveat if saveat is not None else dfx.SaveAt(t1=True), max_steps=cap,
-        throw=False, adjoint=dfx.ForwardMode(),
+        term,
+        _solver(solver),
+        0.0,
+        1.0,
+        dt0,
+        y0,
+        args=args,
+        stepsize_controller=controller,
+        saveat=saveat if saveat is not None else dfx.SaveAt(t1=True),
+        max_steps=cap,
+        throw=False,
+        adjoint=dfx.ForwardMode(),
     )
     return (sol.ys if saveat is not None else sol.ys[-1]), sol.result == dfx.RESULTS.successful
 
@@ -328,8 +348,16 @@ class _Scheme(eqx.Module):
 def _fixed(settings: SolverSettings, n: int | None) -> _Scheme:
     """The primary scheme with n fixed steps per branch (one third on the arc-length segment)."""
     n_arc = None if n is None else max(1, n // 3)
-    return _Scheme(settings.solver, n_arc, None if n is None else n - n_arc, settings.rtol, settings.atol,
-                   settings.max_steps, settings.ell, settings.arc_fraction)
+    return _Scheme(
+        settings.solver,
+        n_arc,
+        None if n is None else n - n_arc,
+        settings.rtol,
+        settings.atol,
+        settings.max_steps,
+        settings.ell,
+        settings.arc_fraction,
+    )
 
 
 def _primary(settings: SolverSettings) -> _Scheme:
@@ -357,8 +385,9 @@ def _fallback(settings: SolverSettings, tighter: bool = False) -> _Scheme:
     solve whose difference estimates tier 2's error (the end-point residual alone misses errors
     where a branch leaves the shell at a grazing angle, the very case tier 2 is for)."""
     rtol = settings.fallback_rtol * (0.1 if tighter else 1.0)
-    return _Scheme(settings.fallback_solver, None, None, rtol, rtol * 1e-2, settings.max_steps, settings.ell,
-                   settings.arc_fraction)
+    return _Scheme(
+        settings.fallback_solver, None, None, rtol, rtol * 1e-2, settings.max_steps, settings.ell, settings.arc_fraction
+    )
 
 
 def inflection_point(d, Lambda, mu):
@@ -386,13 +415,31 @@ def _shoot(d, Lam, mu, scheme: _Scheme, n_save=None):
         save_a = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[0]))
         save_b = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[1]))
     adaptive = scheme.n_arc is None
-    SA, ok_a = _integrate(_TERM_ARC_ISOLATED if adaptive else _TERM_ARC, y0, (Lam, mu, sigma_A), scheme.solver, scheme.n_arc,
-                          scheme.rtol, scheme.atol, scheme.max_steps, save_a)
+    SA, ok_a = _integrate(
+        _TERM_ARC_ISOLATED if adaptive else _TERM_ARC,
+        y0,
+        (Lam, mu, sigma_A),
+        scheme.solver,
+        scheme.n_arc,
+        scheme.rtol,
+        scheme.atol,
+        scheme.max_steps,
+        save_a,
+    )
     SA_end = SA if n_save is None else SA[-1]
     rho_A = jnp.sqrt(jnp.maximum(SA_end[:, 0] ** 2 + SA_end[:, 1] ** 2 - d * d, 0.0))
     lam_B = (half - rho_A) + scheme.ell * (jnp.arctan(SA_end[:, 2]) - jnp.arctan(mu))
-    SB, ok_b = _integrate(_TERM_LAMBDA_ISOLATED if adaptive else _TERM_LAMBDA, SA_end, (Lam, mu, d * d, lam_B, scheme.ell), scheme.solver,
-                          scheme.n_lambda, scheme.rtol, scheme.atol, scheme.max_steps, save_b)
+    SB, ok_b = _integrate(
+        _TERM_LAMBDA_ISOLATED if adaptive else _TERM_LAMBDA,
+        SA_end,
+        (Lam, mu, d * d, lam_B, scheme.ell),
+        scheme.solver,
+        scheme.n_lambda,
+        scheme.rtol,
+        scheme.atol,
+        scheme.max_steps,
+        save_b,
+    )
     if n_save is not None:
         return SA, SB
     return SB, p0, sigma_A + lam_B, ok_a & ok_b
@@ -412,12 +459,22 @@ def _features(d, Lam, mu, scheme: _Scheme):
     end, start = E[0], E[1]
     # bed = circular arc toe -> shoulder (ccw) closed by the curve traversed shoulder -> toe
     fill = 0.5 * (_angle_toe_to_shoulder(start, end) - (end[3] - start[3])) / jnp.pi
-    G = jnp.stack([
-        p0[0], p0[1], end[0], end[1], start[0], start[1], fill,
-        end[0] ** 2 + end[1] ** 2 - 1.0, start[0] ** 2 + start[1] ** 2 - 1.0, lengths[0], lengths[1],
-    ])
+    G = jnp.stack(
+        [
+            p0[0],
+            p0[1],
+            end[0],
+            end[1],
+            start[0],
+            start[1],
+            fill,
+            end[0] ** 2 + end[1] ** 2 - 1.0,
+            start[0] ** 2 + start[1] ** 2 - 1.0,
+            lengths[0],
+            lengths[1],
+        ]
+    )
     return G, ok
-
 
 
 def _residual_fn(scheme: _Scheme):
@@ -481,8 +538,14 @@ def _newton(p, d0, scheme: _Scheme, settings: SolverSettings, max_steps: int, at
     are used) G is the last iterate's, extrapolated to d."""
     atol = settings.newton_atol if atol is None else atol
     sol = optx.root_find(
-        _residual_fn(scheme), optx.Newton(settings.newton_rtol, atol), d0, args=p,
-        has_aux=True, max_steps=max_steps, throw=False, options=_bounds(d0),
+        _residual_fn(scheme),
+        optx.Newton(settings.newton_rtol, atol),
+        d0,
+        args=p,
+        has_aux=True,
+        max_steps=max_steps,
+        throw=False,
+        options=_bounds(d0),
     )
     d = sol.value
     d_k, G_k, dG_k = sol.aux
@@ -512,18 +575,30 @@ def _two_stage(p, d0, settings: SolverSettings):
     start = jnp.where(use, d_c, d0)
     slope = jnp.where(use, dG_c[_FILL], slope_chord)
     sol = optx.root_find(
-        _frozen_fn(_primary(settings)), optx.Newton(settings.newton_rtol, settings.newton_atol), start,
-        args=(p, slope), has_aux=True, max_steps=settings.max_newton, throw=False, options=_bounds(d0),
+        _frozen_fn(_primary(settings)),
+        optx.Newton(settings.newton_rtol, settings.newton_atol),
+        start,
+        args=(p, slope),
+        has_aux=True,
+        max_steps=settings.max_newton,
+        throw=False,
+        options=_bounds(d0),
     )
     d = sol.value
     dG = jnp.where(use, dG_c, jnp.zeros_like(dG_c).at[_FILL].set(slope_chord))
     G, integrated, finite = _at(d, p, _primary(settings))
-    converged = (sol.result == optx.RESULTS.successful) & finite & integrated & (jnp.abs(G[_FILL] - p[2]) <= 2 * settings.newton_atol)
+    converged = (
+        (sol.result == optx.RESULTS.successful)
+        & finite
+        & integrated
+        & (jnp.abs(G[_FILL] - p[2]) <= 2 * settings.newton_atol)
+    )
     return d, G, dG, n_c + sol.stats["num_steps"], converged, integrated
 
 
 def chord_distance(alpha):
     """Signed distance from the axis (units of R) of a straight chord cutting off fill fraction alpha."""
+
     def residual(d, a):
         return (jnp.arccos(-d) + d * jnp.sqrt(1.0 - d * d)) / jnp.pi - a
 
@@ -586,6 +661,7 @@ def _gated(need, fn, init):
     """``fn(init)`` where ``need``, else ``init``: a while loop that runs at most once, so that
     under vmap it runs only if some lane needs it (a ``lax.cond`` becomes a select under vmap and
     would run it for every batch). ``fn`` must compute from its argument only."""
+
     def body(carry):
         # the barrier keeps XLA from moving the work out of the loop (measured: without it a
         # gated diffrax solve ran for every batch, 27 ms for 8 lanes none of which needed it)
@@ -616,6 +692,7 @@ def _solve_primal(p, settings: SolverSettings):
         state = _gated(valid & ~(conv & (err <= settings.tol)), refine, (p, d0, d, G, n, conv, integ, err, tier))
         _, _, d, G, n, conv, integ, err, tier = state
     if settings.fallback:
+
         def implicit(state):  # tier 2: adaptive L-stable implicit scheme (the stiff layer)
             p, d0, d, G, n, conv, integ, err, tier = state
             start = jnp.where(conv, d, d0)
@@ -627,21 +704,35 @@ def _solve_primal(p, settings: SolverSettings):
         _, _, d, G, n, conv, integ, err, tier = state
     finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
     status = jnp.where(
-        ~valid, STATUS_INVALID_INPUT,
-        jnp.where(~integ, STATUS_INTEGRATION_FAILED,
-                  jnp.where(~finite, STATUS_NON_FINITE,
-                            jnp.where(~conv, STATUS_NOT_CONVERGED,
-                                      jnp.where(err <= settings.tol, STATUS_OK, STATUS_INACCURATE)))),
+        ~valid,
+        STATUS_INVALID_INPUT,
+        jnp.where(
+            ~integ,
+            STATUS_INTEGRATION_FAILED,
+            jnp.where(
+                ~finite,
+                STATUS_NON_FINITE,
+                jnp.where(~conv, STATUS_NOT_CONVERGED, jnp.where(err <= settings.tol, STATUS_OK, STATUS_INACCURATE)),
+            ),
+        ),
     )
     G = jnp.where(valid, G, jnp.full_like(G, jnp.nan))
     d = jnp.where(valid, d, jnp.nan)
-    info = jnp.stack([n.astype(p.dtype), status.astype(p.dtype), tier.astype(p.dtype), jnp.where(valid, err, jnp.nan),
-                      G[_FILL] - p[2]])
+    info = jnp.stack(
+        [
+            n.astype(p.dtype),
+            status.astype(p.dtype),
+            tier.astype(p.dtype),
+            jnp.where(valid, err, jnp.nan),
+            G[_FILL] - p[2],
+        ]
+    )
     return d, G, info
 
 
 def _jacobian(d, p, settings: SolverSettings, tier):
     """dG/d(d, Lambda, mu), shape (11, 3), with the scheme of the tier the lane was solved in."""
+
     def jac(scheme, d, p):
         x = jnp.stack([d, p[0], p[1]])
         return jax.jacfwd(lambda x: _features(x[0], x[1], x[2], scheme)[0])(x)
@@ -678,7 +769,7 @@ def _runtime_errors_as_nan():
         eqx_errors.EQX_ON_ERROR = old
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _solver_for(settings: SolverSettings):
     @jax.custom_jvp
     def solve(p):
@@ -733,10 +824,20 @@ def solve_surface(Lambda, mu, fill, settings: SolverSettings = SolverSettings())
     d, G, info = _solver_for(settings)(p)
     stop = jax.lax.stop_gradient
     return AzimuthalSurface(
-        x_mid=G[0], y_mid=G[1], x_end=G[2], y_end=G[3], x_start=G[4], y_start=G[5], fill=G[_FILL],
-        fill_residual=stop(info[4]), inflection_distance=d, branch_lengths=G[_LEN],
-        newton_steps=stop(info[0]).astype(jnp.int32), status=stop(info[1]).astype(jnp.int32),
-        fallback=stop(info[2]).astype(jnp.int32), error=stop(info[3]),
+        x_mid=G[0],
+        y_mid=G[1],
+        x_end=G[2],
+        y_end=G[3],
+        x_start=G[4],
+        y_start=G[5],
+        fill=G[_FILL],
+        fill_residual=stop(info[4]),
+        inflection_distance=d,
+        branch_lengths=G[_LEN],
+        newton_steps=stop(info[0]).astype(jnp.int32),
+        status=stop(info[1]).astype(jnp.int32),
+        fallback=stop(info[2]).astype(jnp.int32),
+        error=stop(info[3]),
     )
 
 
@@ -762,7 +863,9 @@ def surface_curve_at(d, Lambda, mu, tier: int = 0, n_points: int = 201, settings
     tier that solved it (``AzimuthalSurface.fallback``). Compiles only that tier's scheme, so a
     figure of a solved case costs one short fixed-step integration."""
     d = jnp.asarray(d, jnp.result_type(float))
-    return _sampled(d, jnp.asarray(Lambda, d.dtype), jnp.asarray(mu, d.dtype), _tier_schemes(settings)[int(tier)], n_points)
+    return _sampled(
+        d, jnp.asarray(Lambda, d.dtype), jnp.asarray(mu, d.dtype), _tier_schemes(settings)[int(tier)], n_points
+    )
 
 
 def surface_curve(Lambda, mu, fill, n_points: int = 201, settings: SolverSettings = SolverSettings()):

@@ -33,7 +33,7 @@ def run_batched(fn, inputs: Inputs, chunk_size: int = 256, progress: bool | None
     for c in iterator:
         lo, hi = c * chunk, min((c + 1) * chunk, n)
         idx = np.arange(lo, lo + chunk)
-        idx[hi - lo:] = 0  # pad with case 0
+        idx[hi - lo :] = 0  # pad with case 0
         batch = Inputs(**{f: a[idx] for f, a in arrays.items()})
         out = jax.device_get(fn(batch))
         pieces.append(jax.tree_util.tree_map(lambda x, m=hi - lo: np.asarray(x)[:m], out))

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -63,8 +64,12 @@ RANGES: dict[str, Range] = {
     "layer_depth": Range(0.0, unit="particle diameters"),
     "repose_angle": Range(0.0, 90.0, lo_closed=True, unit="degrees", why="at 90 degrees the basal pressure vanishes"),
     "granular_viscosity": Range(0.0, unit="Pa s"),
-    "friction": Range(0.0, MU_MAX, lo_closed=True,
-                      why="at or above sqrt(3) the slope equation (s - mu)(1 + s^2) = c has three real roots, so the surface is not unique"),
+    "friction": Range(
+        0.0,
+        MU_MAX,
+        lo_closed=True,
+        why="at or above sqrt(3) the slope equation (s - mu)(1 + s^2) = c has three real roots, so the surface is not unique",
+    ),
     "speed": Range(0.0, unit="rad/s"),
     "fill": Range(0.0, 1.0),
     "gravity": Range(0.0, unit="m/s^2"),
@@ -73,11 +78,17 @@ assert set(RANGES) == set(INPUT_FIELDS)
 
 #: Scene key (``table.key``) of each input field, used in messages about scenes.
 SCENE_KEY = {
-    "radius": "drum.radius", "length": "drum.length",
-    "particle_density": "material.particle_density", "solids_fraction": "material.solids_fraction",
-    "particle_diameter": "material.particle_diameter", "layer_depth": "material.layer_depth",
-    "repose_angle": "material.repose_angle", "granular_viscosity": "material.granular_viscosity",
-    "friction": "material.friction", "speed": "operation.speed", "fill": "operation.fill",
+    "radius": "drum.radius",
+    "length": "drum.length",
+    "particle_density": "material.particle_density",
+    "solids_fraction": "material.solids_fraction",
+    "particle_diameter": "material.particle_diameter",
+    "layer_depth": "material.layer_depth",
+    "repose_angle": "material.repose_angle",
+    "granular_viscosity": "material.granular_viscosity",
+    "friction": "material.friction",
+    "speed": "operation.speed",
+    "fill": "operation.fill",
     "gravity": "environment.gravity",
 }
 
@@ -100,8 +111,14 @@ def _type_name(value) -> str:
     if isinstance(value, np.ndarray):
         kind = {"U": "strings", "S": "bytes", "b": "booleans", "c": "complex numbers", "O": "objects"}
         return f"an array of {kind.get(value.dtype.kind, value.dtype)}"
-    return {"str": "a string", "list": "a list", "dict": "a table", "bool": "a boolean", "tuple": "a tuple",
-            "NoneType": "nothing"}.get(type(value).__name__, type(value).__name__)
+    return {
+        "str": "a string",
+        "list": "a list",
+        "dict": "a table",
+        "bool": "a boolean",
+        "tuple": "a tuple",
+        "NoneType": "nothing",
+    }.get(type(value).__name__, type(value).__name__)
 
 
 def out_of_range(label: str, value, rng: Range) -> InputError:
@@ -162,7 +179,9 @@ def _as_array(label: str, value) -> np.ndarray:
     try:
         a = np.asarray(value)
     except (TypeError, ValueError):
-        raise InputError(f"{label} = {show(value)}: must be a number or a 1-D array of numbers, got {_type_name(value)}") from None
+        raise InputError(
+            f"{label} = {show(value)}: must be a number or a 1-D array of numbers, got {_type_name(value)}"
+        ) from None
     if a.dtype == object:
         for i, v in enumerate(a.reshape(-1)):
             number(f"{label}[{i}]" if a.ndim else label, v)
@@ -183,7 +202,9 @@ def _fields(inputs: Inputs | Mapping[str, Any]) -> dict[str, Any]:
         raise TypeError(f"validate_inputs takes an Inputs or a dict of its fields, got {type(inputs).__name__}")
     for k in inputs:
         if k not in INPUT_FIELDS:
-            raise InputError(f"{k}: unknown input{did_you_mean(str(k), INPUT_FIELDS, ALIASES)}; valid inputs: {', '.join(INPUT_FIELDS)}")
+            raise InputError(
+                f"{k}: unknown input{did_you_mean(str(k), INPUT_FIELDS, ALIASES)}; valid inputs: {', '.join(INPUT_FIELDS)}"
+            )
     defaults = Inputs()
     return {f: inputs[f] if f in inputs else getattr(defaults, f) for f in INPUT_FIELDS}
 

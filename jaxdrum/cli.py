@@ -18,16 +18,22 @@ def _summary(results) -> str:
     o = results.outputs
     lines = []
     if results.n_cases == 1 and not results.scene.sweep:
-        lines.append(f"Lambda = {o['Lambda'][0]:.6g}   omega = {o['omega'][0]:.6g} rad/s   Fr = {o['froude'][0]:.4g} ({results.regime[0]})   status: {results.status[0]}")
+        lines.append(
+            f"Lambda = {o['Lambda'][0]:.6g}   omega = {o['omega'][0]:.6g} rad/s   Fr = {o['froude'][0]:.4g} ({results.regime[0]})   status: {results.status[0]}"
+        )
         if "azimuthal.y_mid" in o:
             lines.append(
-                f"azimuthal: y_mid = {o['azimuthal.y_mid'][0]*100:.4f} cm   y_end = {o['azimuthal.y_end'][0]*100:.4f} cm   "
-                f"toe = ({o['azimuthal.x_start'][0]*100:.3f}, {o['azimuthal.y_start'][0]*100:.3f}) cm   fill = {o['azimuthal.fill'][0]:.12g}"
+                f"azimuthal: y_mid = {o['azimuthal.y_mid'][0] * 100:.4f} cm   y_end = {o['azimuthal.y_end'][0] * 100:.4f} cm   "
+                f"toe = ({o['azimuthal.x_start'][0] * 100:.3f}, {o['azimuthal.y_start'][0] * 100:.3f}) cm   fill = {o['azimuthal.fill'][0]:.12g}"
             )
         if "axial.V_disp" in o:
-            lines.append(f"axial:     V_disp = {o['axial.V_disp'][0]*100:.4f} cm   y_center = {o['axial.y_center'][0]*100:.4f} cm")
+            lines.append(
+                f"axial:     V_disp = {o['axial.V_disp'][0] * 100:.4f} cm   y_center = {o['axial.y_center'][0] * 100:.4f} cm"
+            )
         if "chou_lee.alpha_z" in o:
-            lines.append(f"chou_lee:  y_c = {o['chou_lee.y_c'][0]*100:.4f} cm   alpha_z = {o['chou_lee.alpha_z'][0]:.6g} 1/m")
+            lines.append(
+                f"chou_lee:  y_c = {o['chou_lee.y_c'][0] * 100:.4f} cm   alpha_z = {o['chou_lee.alpha_z'][0]:.6g} 1/m"
+            )
         for k, v in o.items():
             if k.startswith("sensitivities."):
                 lines.append(f"{k} = {v[0]:.6g}")
@@ -36,7 +42,7 @@ def _summary(results) -> str:
         lines.append(f"{results.n_cases} cases ({ok} ok) over {', '.join(results.varying)}")
         for k in ("azimuthal.y_end", "axial.V_disp"):
             if k in o:
-                lines.append(f"{k}: min {np.nanmin(o[k])*100:.4f} cm, max {np.nanmax(o[k])*100:.4f} cm")
+                lines.append(f"{k}: min {np.nanmin(o[k]) * 100:.4f} cm, max {np.nanmax(o[k]) * 100:.4f} cm")
     return "\n".join(lines)
 
 
@@ -81,38 +87,55 @@ def _cmd_sensitivity(args) -> int:
     result = sensitivity_study(scene, ranges, options, progress=None if not args.quiet else False)
     files = write_sobol(result, args.out, scene, figures=not args.no_figures)
     if not args.quiet:
-        print(f"jaxdrum sensitivity: {args.scene}: {result.n_samples} samples (N = {result.n_base}, {len(ranges)} inputs), "
-              f"evaluated in {result.seconds['evaluate']:.1f} s")
+        print(
+            f"jaxdrum sensitivity: {args.scene}: {result.n_samples} samples (N = {result.n_base}, {len(ranges)} inputs), "
+            f"evaluated in {result.seconds['evaluate']:.1f} s"
+        )
         width = max(len(n) for n in result.names)
         for o in result.outputs:
             print(f"{o}:  {'input':{width}s}   S1 (+-{int(result.conf_level * 100)} %)    ST (+-)")
             for i, n in enumerate(result.names):
-                print(f"  {' ' * len(o)}{n:{width}s}  {result.S1[o][i]:7.4f} +- {result.S1_conf[o][i]:.4f}  "
-                      f"{result.ST[o][i]:7.4f} +- {result.ST_conf[o][i]:.4f}")
+                print(
+                    f"  {' ' * len(o)}{n:{width}s}  {result.S1[o][i]:7.4f} +- {result.S1_conf[o][i]:.4f}  "
+                    f"{result.ST[o][i]:7.4f} +- {result.ST_conf[o][i]:.4f}"
+                )
         print(f"wrote {', '.join(str(f) for f in files)}")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="jaxdrum", description="Free surface of granular beds in rotating drums (Zik model, axial profile Eq. [2]).")
+    parser = argparse.ArgumentParser(
+        prog="jaxdrum",
+        description="Free surface of granular beds in rotating drums (Zik model, axial profile Eq. [2]).",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="solve a scene (default: the paper's Table I) and write results")
     run.add_argument("scene", nargs="?", default=None, help="scene TOML file (default: Table I)")
     run.add_argument("--out", default="jaxdrum-out", help="output directory (default: ./jaxdrum-out)")
     run.add_argument("--no-figures", action="store_true", help="write no PNG figures")
-    run.add_argument("--accuracy", choices=("fast", "default", "high"), default=None,
-                     help="solver preset, overriding the scene's [simulate] accuracy/solver/n_steps/rtol "
-                          "(see benchmarks/results/work_precision.md)")
+    run.add_argument(
+        "--accuracy",
+        choices=("fast", "default", "high"),
+        default=None,
+        help="solver preset, overriding the scene's [simulate] accuracy/solver/n_steps/rtol "
+        "(see benchmarks/results/work_precision.md)",
+    )
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     run.set_defaults(func=_cmd_run)
-    sens = sub.add_parser("sensitivity", help="Sobol indices over the [ranges] of a scene ([sobol]: samples, outputs, ...)")
+    sens = sub.add_parser(
+        "sensitivity", help="Sobol indices over the [ranges] of a scene ([sobol]: samples, outputs, ...)"
+    )
     sens.add_argument("scene", help="scene TOML file with a [ranges] table")
     sens.add_argument("--out", default="jaxdrum-sensitivity", help="output directory (default: ./jaxdrum-sensitivity)")
     sens.add_argument("--no-figures", action="store_true", help="write no bar chart")
     sens.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     sens.set_defaults(func=_cmd_sensitivity)
-    from ._dem_cli import register as register_dem; register_dem(sub)
-    __import__("jaxdrum._surface_cli", fromlist=["register"]).register(sub)  # jaxdrum surface: free surfaces from particle data
+    from ._dem_cli import register as register_dem
+
+    register_dem(sub)
+    __import__("jaxdrum._surface_cli", fromlist=["register"]).register(
+        sub
+    )  # jaxdrum surface: free surfaces from particle data
     for ep in entry_points(group="jaxdrum.commands"):
         ep.load()(sub)
     return parser

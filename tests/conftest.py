@@ -12,7 +12,9 @@ sys.path.insert(0, str(Path(__file__).parent))  # for `reference` (the independe
 
 import jaxdrum  # noqa: E402
 
-jaxdrum.enable_compilation_cache(os.environ.get("JAXDRUM_CACHE_DIR") or Path(__file__).resolve().parents[1] / ".jax-cache")
+jaxdrum.enable_compilation_cache(
+    os.environ.get("JAXDRUM_CACHE_DIR") or Path(__file__).resolve().parents[1] / ".jax-cache"
+)
 
 
 @pytest.fixture(scope="session")

@@ -99,7 +99,7 @@ _TWO_PI = 2.0 * math.pi
 def slope_root(c, mu):
     """Real root t of (t - mu) * (1 + t^2) = c, for 0 <= mu < sqrt(3), any real c."""
     p = 1.0 - mu * mu / 3.0
-    q = -2.0 * mu ** 3 / 27.0 - 2.0 * mu / 3.0 - c
+    q = -2.0 * mu**3 / 27.0 - 2.0 * mu / 3.0 - c
     disc = math.sqrt(0.25 * q * q + p * p * p / 27.0)
     a = (0.5 * abs(q) + disc) ** (1.0 / 3.0)
     if q > 0.0:
@@ -154,18 +154,19 @@ def _polar_system(Lam, mu, sigma, ell, xm, ym):
 
     def rhs(s, y):
         r, t, ct, st, C, S = _common(y)
-        return np.array([sigma * S / r, -2.0 * sigma * r * C / ell,
-                         0.5 * (r * S - xm * st + ym * ct)])
+        return np.array([sigma * S / r, -2.0 * sigma * r * C / ell, 0.5 * (r * S - xm * st + ym * ct)])
 
     def jac(s, y):
         r, t, ct, st, C, S = _common(y)
         th_w = ct * ct * k / (3.0 * t * t - 2.0 * mu * t + 1.0)  # d theta / d w
         r_w = -0.5 * ell / r
-        return np.array([
-            [-sigma * C / r, sigma * (C * th_w / r - S * r_w / (r * r)), 0.0],
-            [-2.0 * sigma * r * S / ell, -2.0 * sigma * (r_w * C - r * S * th_w) / ell, 0.0],
-            [-0.5 * r * C, 0.5 * (r_w * S + (r * C - xm * ct - ym * st) * th_w), 0.0],
-        ])
+        return np.array(
+            [
+                [-sigma * C / r, sigma * (C * th_w / r - S * r_w / (r * r)), 0.0],
+                [-2.0 * sigma * r * S / ell, -2.0 * sigma * (r_w * C - r * S * th_w) / ell, 0.0],
+                [-0.5 * r * C, 0.5 * (r_w * S + (r * C - xm * ct - ym * st) * th_w), 0.0],
+            ]
+        )
 
     def shell(s, y):
         return y[1]
@@ -181,8 +182,7 @@ def _refine_to_shell(rhs, jac, s_prev, y_prev, s_e, y_e, rtol, atol):
     for _ in range(4):
         if s_e <= s_prev:
             break
-        sub = solve_ivp(rhs, (s_prev, s_e), y_prev, method="Radau",
-                        rtol=rtol, atol=atol, jac=jac)
+        sub = solve_ivp(rhs, (s_prev, s_e), y_prev, method="Radau", rtol=rtol, atol=atol, jac=jac)
         y_e = sub.y[:, -1]
         dw = rhs(s_e, y_e)[1]
         if dw >= 0.0:
@@ -217,14 +217,12 @@ def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
 
         layer.terminal = True
         layer.direction = 1.0
-        sol = solve_ivp(rhs_c, (0.0, s_max), y0, method="DOP853",
-                        rtol=rtol, atol=atol, events=layer)
+        sol = solve_ivp(rhs_c, (0.0, s_max), y0, method="DOP853", rtol=rtol, atol=atol, events=layer)
         if sol.status != 1 or len(sol.t_events[0]) == 0:
-            raise RuntimeError("surface did not reach the layer: %s" % sol.message)
+            raise RuntimeError(f"surface did not reach the layer: {sol.message}")
         s0 = float(sol.t_events[0][0])
         y0 = np.array(sol.y_events[0][0], dtype=float)
-    z0 = np.array([math.atan2(y0[1], y0[0]),
-                   (1.0 - y0[0] * y0[0] - y0[1] * y0[1]) / ell, y0[2]])
+    z0 = np.array([math.atan2(y0[1], y0[0]), (1.0 - y0[0] * y0[0] - y0[1] * y0[1]) / ell, y0[2]])
     rhs, jac, shell = _polar_system(Lam, mu, sigma, ell, xm, ym)
     events = [shell]
     if stiff:
@@ -238,10 +236,9 @@ def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
         budget.terminal = True
         budget.direction = 1.0
         events.append(budget)
-    sol = solve_ivp(rhs, (s0, s0 + s_max), z0, method="DOP853",
-                    rtol=rtol, atol=atol, events=events)
+    sol = solve_ivp(rhs, (s0, s0 + s_max), z0, method="DOP853", rtol=rtol, atol=atol, events=events)
     if sol.status != 1:
-        raise RuntimeError("surface did not reach the shell: %s" % sol.message)
+        raise RuntimeError(f"surface did not reach the shell: {sol.message}")
     if len(sol.t_events[0]):
         s_e = float(sol.t_events[0][0])
         z_e = np.array(sol.y_events[0][0], dtype=float)
@@ -254,7 +251,7 @@ def _integrate_branch(Lam, mu, sigma, y0, rtol, atol, stiff):
             kw["jac"] = jac
         sol = solve_ivp(rhs, (s1, s1 + s_max), z1, method=STIFF_METHOD, **kw)
         if sol.status != 1 or len(sol.t_events[0]) == 0:
-            raise RuntimeError("surface did not reach the shell: %s" % sol.message)
+            raise RuntimeError(f"surface did not reach the shell: {sol.message}")
         s_e = float(sol.t_events[0][0])
         z_e = np.array(sol.y_events[0][0], dtype=float)
         if STIFF_METHOD == "Radau":
@@ -296,10 +293,14 @@ def _shoot(Lam, mu, d, rtol, atol, stiff):
     # arc/2 - (x_m (y_e - y_s) - y_m (x_e - x_s))/2, the curve (reversed) -green
     area = 0.5 * arc - 0.5 * (x_m * (ye - ys) - y_m * (xe - xs)) - green
     return dict(
-        x_mid=x_m, y_mid=y_m,
-        x_end=xe, y_end=ye,
-        x_start=xs, y_start=ys,
-        fill=float(area / math.pi), d=d,
+        x_mid=x_m,
+        y_mid=y_m,
+        x_end=xe,
+        y_end=ye,
+        x_start=xs,
+        y_start=ys,
+        fill=float(area / math.pi),
+        d=d,
     )
 
 
@@ -308,8 +309,17 @@ def _shoot(Lam, mu, d, rtol, atol, stiff):
 TABLE1 = dict(rho=2500.0, phi=0.58, d=3e-3, h0=1.3, theta0=40.0, eta=0.006, g=9.81, R=0.238, L=0.476)
 
 
-def reference_lambda(R, omega, eta=TABLE1["eta"], rho=TABLE1["rho"], phi=TABLE1["phi"], d=TABLE1["d"],
-                     h0=TABLE1["h0"], theta0=TABLE1["theta0"], g=TABLE1["g"]):
+def reference_lambda(
+    R,
+    omega,
+    eta=TABLE1["eta"],
+    rho=TABLE1["rho"],
+    phi=TABLE1["phi"],
+    d=TABLE1["d"],
+    h0=TABLE1["h0"],
+    theta0=TABLE1["theta0"],
+    g=TABLE1["g"],
+):
     """Eq. [4] from the physical inputs (SI; theta0 in degrees), with the bulk density
     rho_b = phi rho (paper-reading note, section 4): Lambda = 2 P0^3 / (3 eta omega rho_b^2 g^2 R^2),
     P0 = rho_b g h0 d cos(theta0). Written here from the paper, not taken from jaxdrum."""
@@ -368,10 +378,10 @@ def reference_surface(Lambda, mu, alpha, rtol=1e-12, atol=None, stiff=None):
     xtol = max(1e-16, 1e-3 * rtol)
     if rtol < COARSE_RTOL:
         # cheap coarse solve first, then a few secant steps at full accuracy
-        coarse, slope = _solve_fill(Lambda, mu, alpha, COARSE_RTOL, COARSE_RTOL,
-                                    stiff, 0.1 * COARSE_RTOL, 1e-2 * COARSE_RTOL)
-        best = _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol,
-                           p_start=coarse["p"], slope=slope)[0]
+        coarse, slope = _solve_fill(
+            Lambda, mu, alpha, COARSE_RTOL, COARSE_RTOL, stiff, 0.1 * COARSE_RTOL, 1e-2 * COARSE_RTOL
+        )
+        best = _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol, p_start=coarse["p"], slope=slope)[0]
     else:
         best = _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol)[0]
     out = dict(best)
@@ -383,8 +393,7 @@ class _Converged(Exception):
     pass
 
 
-def _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol,
-                p_start=None, slope=None):
+def _solve_fill(Lambda, mu, alpha, rtol, atol, stiff, ftol, xtol, p_start=None, slope=None):
     """Find the curve with fill = alpha.  Returns (best record, slope dF/dp)."""
     cache = {}
 

@@ -59,7 +59,12 @@ mode = "grid"
     assert set(res["sensitivities"]["V_disp"]) == {"eta", "mu", "omega"}
     rows = list(csv.DictReader(open(out / "results.csv")))
     assert len(rows) == 6
-    assert {"operation.critical_speed_fraction", "operation.fill", "sensitivities.V_disp.eta", "azimuthal.y_mid"} <= set(rows[0])
+    assert {
+        "operation.critical_speed_fraction",
+        "operation.fill",
+        "sensitivities.V_disp.eta",
+        "azimuthal.y_mid",
+    } <= set(rows[0])
     assert (out / "sweep.png").exists()
 
 
@@ -95,14 +100,21 @@ def test_resolved_scene_round_trips_every_setting(preset):
 
     from jaxdrum._scene import ACCURACY, load_scene, parse_scene, resolved_scene
 
-    for settings in (ACCURACY[preset], _changed(ACCURACY[preset]), dataclasses.replace(ACCURACY[preset], n_steps=None, rtol=1e-9)):
+    for settings in (
+        ACCURACY[preset],
+        _changed(ACCURACY[preset]),
+        dataclasses.replace(ACCURACY[preset], n_steps=None, rtol=1e-9),
+    ):
         scene = dataclasses.replace(load_scene(None), settings=settings, axial_points=51)
         text = json.dumps(resolved_scene(scene))
         again = parse_scene(json.loads(text))
         assert again.settings == scene.settings, (preset, settings)
         assert dataclasses.replace(again, source=None) == dataclasses.replace(scene, source=None)
         assert json.dumps(resolved_scene(again)) == text
-    assert resolved_scene(dataclasses.replace(load_scene(None), settings=ACCURACY[preset]))["simulate"]["accuracy"] == preset
+    assert (
+        resolved_scene(dataclasses.replace(load_scene(None), settings=ACCURACY[preset]))["simulate"]["accuracy"]
+        == preset
+    )
 
 
 def test_rerun_of_results_json_is_bit_identical(tmp_path):

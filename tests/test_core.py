@@ -1,14 +1,11 @@
 """Core forward model: the paper's numbers, derivatives, symmetries, effects gating, retracing."""
 
-import json
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxdrum
-from jaxdrum import Inputs, SolverSettings
 from jaxdrum._model import TRACE_COUNTS
 
 R_TABLE1 = 0.238
@@ -38,11 +35,15 @@ def test_table1_numbers(table1_result):
     assert az["y_end"] * 100 == pytest.approx(16.72, abs=5e-3)
     assert abs(az["y_mid"] * 100 - -1.92) < 0.02  # paper's value, 0.6 % off
     assert abs(az["y_end"] * 100 - 16.34) / 16.34 < 0.025  # paper's value, 2.3 % off
-    assert abs(az["fill_residual"]) < 1e-12 and az["fill_residual"] == az["fill"] - 0.4  # measured on the returned curve
+    assert (
+        abs(az["fill_residual"]) < 1e-12 and az["fill_residual"] == az["fill"] - 0.4
+    )  # measured on the returned curve
     assert table1_result["status"] == 0
     # V_disp = (y_end - y_mid) L / (8 pi R), A = 2 pi R L
     L = 2 * R_TABLE1
-    assert table1_result["axial"]["V_disp"] == pytest.approx((az["y_end"] - az["y_mid"]) * L / (8 * np.pi * R_TABLE1), rel=1e-13)
+    assert table1_result["axial"]["V_disp"] == pytest.approx(
+        (az["y_end"] - az["y_mid"]) * L / (8 * np.pi * R_TABLE1), rel=1e-13
+    )
 
 
 def test_chou_lee_fit_is_exact_parabola(table1_result):
@@ -124,8 +125,12 @@ def test_scale_invariance_in_radius(table1):
     base = fn(table1)
     k = 7.5
     # same fraction of critical speed (omega / sqrt(k)); Lambda ~ 1 / (eta omega R^2) held fixed by eta / k^1.5
-    big = table1.replace(radius=table1.radius * k, length=table1.length * k, speed=table1.speed / k**0.5,
-                         granular_viscosity=table1.granular_viscosity / k**1.5)
+    big = table1.replace(
+        radius=table1.radius * k,
+        length=table1.length * k,
+        speed=table1.speed / k**0.5,
+        granular_viscosity=table1.granular_viscosity / k**1.5,
+    )
     out = fn(big)
     assert float(out["Lambda"]) == pytest.approx(float(base["Lambda"]), rel=1e-13)
     for key in ("y_mid", "y_end", "x_start"):

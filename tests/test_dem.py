@@ -43,14 +43,17 @@ def _scene(tmp_path, text=SMALL, name="small.toml"):
 
 
 # ------------------------------------------------------------------ validation (no LAMMPS)
-@pytest.mark.parametrize("line, words", [
-    ("frictoin = 0.3", ["dem.frictoin", "unknown key", "did you mean 'friction'"]),
-    ("restitution = 1.5", ["dem.restitution = 1.5", "(0, 1]"]),
-    ("youngs_modulus = -1.0", ["dem.youngs_modulus", "Pa"]),
-    ("frames_per_revolution = 2.5", ["dem.frames_per_revolution = 2.5", "integer"]),
-    ('seed = "x"', ["dem.seed", "integer"]),
-    ("poisson_ratio = 0.5", ["dem.poisson_ratio = 0.5", "[0, 0.5)"]),
-])
+@pytest.mark.parametrize(
+    "line, words",
+    [
+        ("frictoin = 0.3", ["dem.frictoin", "unknown key", "did you mean 'friction'"]),
+        ("restitution = 1.5", ["dem.restitution = 1.5", "(0, 1]"]),
+        ("youngs_modulus = -1.0", ["dem.youngs_modulus", "Pa"]),
+        ("frames_per_revolution = 2.5", ["dem.frames_per_revolution = 2.5", "integer"]),
+        ('seed = "x"', ["dem.seed", "integer"]),
+        ("poisson_ratio = 0.5", ["dem.poisson_ratio = 0.5", "[0, 0.5)"]),
+    ],
+)
 def test_bad_dem_key_one_line_exit_2_nothing_written(tmp_path, capsys, line, words):
     key = line.split("=")[0].strip()
     text = "\n".join(ln for ln in SMALL.splitlines() if ln.split("=")[0].strip() != key)
@@ -114,7 +117,9 @@ def test_input_script_walls_rotation_and_friction(tmp_path):
     assert set(wall) == {"wshell", "wend0", "wend1"}
     assert "mindlin NULL 1.0 0.6 " in wall["wshell"] and "region shell" in wall["wshell"]
     assert all("mindlin NULL 1.0 0.3 " in wall[k] for k in ("wend0", "wend1"))
-    assert any(ln.startswith("pair_coeff * * hertz/material 500000.0 0.6 0.3 tangential mindlin NULL 1.0 0.4 ") for ln in lines)
+    assert any(
+        ln.startswith("pair_coeff * * hertz/material 500000.0 0.6 0.3 tangential mindlin NULL 1.0 0.4 ") for ln in lines
+    )
     # all walls turn together about +z at omega (counter-clockwise from +z: the bed rises at x > 0)
     assert f"variable theta equal {s.omega!r}*time" in lines
     assert sum(ln.endswith("rotate v_theta 0 0 0 0 0 1") for ln in lines if ln.startswith("region")) == 3
@@ -129,7 +134,7 @@ def _lammps_or_skip():
 
     ok, why = lammps_available()
     if not ok:
-        pytest.skip(f"the lammps package of the [dem] extra is not importable ({why}); pip install -e \".[dem]\"")
+        pytest.skip(f'the lammps package of the [dem] extra is not importable ({why}); pip install -e ".[dem]"')
 
 
 def _frames(path):
@@ -141,7 +146,7 @@ def _frames(path):
         assert lines[i] == "ITEM: TIMESTEP"
         n = int(lines[i + 3])
         assert lines[i + 8] == "ITEM: ATOMS id x y z radius"
-        frames.append(np.array([[float(v) for v in ln.split()] for ln in lines[i + 9:i + 9 + n]]))
+        frames.append(np.array([[float(v) for v in ln.split()] for ln in lines[i + 9 : i + 9 + n]]))
         i += 9 + n
     return frames
 
@@ -194,8 +199,23 @@ def test_dem_extracts_surfaces_then_surface_and_fit_chain(dem_out, tmp_path):
         assert (out / name).exists()
         assert "DEM output" in (out / name).read_text()
     surf_dir = tmp_path / "surface"
-    assert main(["surface", str(out / "dump.drum.gz"), "--drum", str(path), "--out", str(surf_dir), "-q", "--no-figures",
-                 "--origin", "DEM output (LAMMPS simulation), not a measurement"]) == 0
+    assert (
+        main(
+            [
+                "surface",
+                str(out / "dump.drum.gz"),
+                "--drum",
+                str(path),
+                "--out",
+                str(surf_dir),
+                "-q",
+                "--no-figures",
+                "--origin",
+                "DEM output (LAMMPS simulation), not a measurement",
+            ]
+        )
+        == 0
+    )
     a, b = (json.loads((d / "surface.json").read_text()) for d in (out, surf_dir))
     assert a["inflection"] == b["inflection"] and a["fill"] == b["fill"]
     # the measured fill of the DEM bed is near the scene's (the count used phi = 0.6)
@@ -203,15 +223,18 @@ def test_dem_extracts_surfaces_then_surface_and_fit_chain(dem_out, tmp_path):
     # a DEM bed at half critical speed: a dynamic angle of repose between 15 and 60 degrees
     assert 15.0 < prov["extraction"]["repose_angle_deg"] < 60.0
     calib = tmp_path / "calib.toml"
-    calib.write_text(path.read_text() + f"""
+    calib.write_text(
+        path.read_text()
+        + f"""
 [fit]
 parameters = ["granular_viscosity"]
 
 [[experiment]]
 name = "dem"
 critical_speed_fraction = 0.5
-profile = "{out / 'axial_profile.csv'}"
-""")
+profile = "{out / "axial_profile.csv"}"
+"""
+    )
     fit_dir = tmp_path / "fit"
     assert main(["fit", str(calib), "--out", str(fit_dir), "-q", "--no-figures"]) == 0
     fit = json.loads((fit_dir / "fit.json").read_text())

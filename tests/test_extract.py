@@ -30,6 +30,7 @@ TOL = D / 5
 @pytest.fixture(scope="module")
 def known():
     """The solved Zik surface in metres: features and a dense curve (toe -> shoulder)."""
+
     def solve(lam, mu, fill):
         s = jaxdrum.solve_surface(lam, mu, fill)
         return s, jaxdrum.surface_curve_at(s.inflection_distance, lam, mu, n_points=801)
@@ -77,7 +78,9 @@ def _packing(known, rng, n_frames=8):
 def _data(frames, kind="lammps"):
     pos = np.vstack(frames)
     frame = np.concatenate([np.full(len(f), i) for i, f in enumerate(frames)])
-    return jaxdrum.ParticleData(kind, None, pos, frame, np.arange(len(frames), dtype=float), radius=np.full(len(pos), D / 2))
+    return jaxdrum.ParticleData(
+        kind, None, pos, frame, np.arange(len(frames), dtype=float), radius=np.full(len(pos), D / 2)
+    )
 
 
 def _write_dump(path, frames, columns="id x y z radius", opener=open):
@@ -86,7 +89,13 @@ def _write_dump(path, frames, columns="id x y z radius", opener=open):
             fh.write(f"ITEM: TIMESTEP\n{1000 * f}\nITEM: NUMBER OF ATOMS\n{len(P)}\n")
             fh.write(f"ITEM: BOX BOUNDS ff ff ff\n{-R} {R}\n{-R} {R}\n0 {L}\nITEM: ATOMS {columns}\n")
             cols = columns.split()
-            table = {"id": np.arange(1, len(P) + 1), "x": P[:, 0], "y": P[:, 1], "z": P[:, 2], "radius": np.full(len(P), D / 2)}
+            table = {
+                "id": np.arange(1, len(P) + 1),
+                "x": P[:, 0],
+                "y": P[:, 1],
+                "z": P[:, 2],
+                "radius": np.full(len(P), D / 2),
+            }
             np.savetxt(fh, np.column_stack([table[c] for c in cols]), fmt=["%d" if c == "id" else "%.7g" for c in cols])
 
 
@@ -121,8 +130,11 @@ def _errors(known, surf):
 def test_cloud_recovers_known_surface(known, frames, scene):
     surf = jaxdrum.extract_free_surface(_data(frames), scene)
     dist, err = _errors(known, surf)
-    print(f"profile: max {dist.max() / D:.3f} d, rms {np.sqrt(np.mean(dist**2)) / D:.3f} d; "
-          + ", ".join(f"{k} {v / D:+.3f} d" for k, v in err.items()) + f"; fill {surf.fill - known['fill']:+.5f}")
+    print(
+        f"profile: max {dist.max() / D:.3f} d, rms {np.sqrt(np.mean(dist**2)) / D:.3f} d; "
+        + ", ".join(f"{k} {v / D:+.3f} d" for k, v in err.items())
+        + f"; fill {surf.fill - known['fill']:+.5f}"
+    )
     assert dist.max() < TOL
     for k in ("y_mid", "y_end", "x_end", "y_start", "x_start"):
         assert abs(err[k]) < TOL, k
@@ -173,8 +185,11 @@ def test_wall_layer_above_shoulder(known, frames, scene):
     layer = _wall_layer(known, np.random.default_rng(11), len(frames))
     surf = jaxdrum.extract_free_surface(_data([np.vstack([P, W]) for P, W in zip(frames, layer)]), scene)
     dist, err = _errors(known, surf)
-    print(f"wall layer ({len(layer[0])} particles a frame): profile max {dist.max() / D:.3f} d; "
-          + ", ".join(f"{k} {v / D:+.3f} d" for k, v in err.items()) + f"; field max {surf.field.max():.3f}")
+    print(
+        f"wall layer ({len(layer[0])} particles a frame): profile max {dist.max() / D:.3f} d; "
+        + ", ".join(f"{k} {v / D:+.3f} d" for k, v in err.items())
+        + f"; field max {surf.field.max():.3f}"
+    )
     for k in ("x_end", "y_end", "y_mid", "x_start", "y_start"):
         assert abs(err[k]) < TOL, k
     assert dist.max() < TOL
@@ -242,8 +257,10 @@ def test_tracer_occupancy(known, scene, tmp_path):
     assert abs(data.weight.sum() / (t[-1] - t[0]) - 1) < 1e-6  # residence times add up to the run
     surf = jaxdrum.extract_free_surface(data, scene)
     dist, err = _errors(known, surf)
-    print(f"tracer: profile max {dist.max() / D:.3f} d, y_mid {err['y_mid'] / D:+.3f} d, y_end {err['y_end'] / D:+.3f} d, "
-          f"kernel {surf.settings['kernel_radius_m'] / D:.2f} d")
+    print(
+        f"tracer: profile max {dist.max() / D:.3f} d, y_mid {err['y_mid'] / D:+.3f} d, y_end {err['y_end'] / D:+.3f} d, "
+        f"kernel {surf.settings['kernel_radius_m'] / D:.2f} d"
+    )
     assert surf.unit == "time blocks" and surf.n_frames == 6
     # counting noise of single locations (a kernel holds ~300): the inflection point to d/5, the
     # whole profile and the shoulder (continued to the shell) to d/3, and within 4 sigma
@@ -273,13 +290,32 @@ def test_photo_two_pixels(known, scene_file, tmp_path):
     png = tmp_path / "drum.png"
     io.imsave(png, (img * 255).astype(np.uint8), check_contrast=False)
     out = tmp_path / "out"
-    assert main(["surface", str(png), "--drum", str(scene_file), "--out", str(out), "--centre", str(cx), str(cy),
-                 "--radius-px", str(rpx), "-q"]) == 0
+    assert (
+        main(
+            [
+                "surface",
+                str(png),
+                "--drum",
+                str(scene_file),
+                "--out",
+                str(out),
+                "--centre",
+                str(cx),
+                str(cy),
+                "--radius-px",
+                str(rpx),
+                "-q",
+            ]
+        )
+        == 0
+    )
     dist = known["tree"].query(_read_csv(out / "azimuthal_profile.csv")[1][:, :2])[0] / s
     js = json.loads((out / "surface.json").read_text())
     e_mid = abs(js["inflection"]["y_mid"]["value"] - known["y_mid"]) / s
     e_end = abs(js["shoulder"]["y_end"]["value"] - known["y_end"]) / s
-    print(f"photo: profile max {dist.max():.2f} px, rms {np.sqrt(np.mean(dist**2)):.2f} px, y_mid {e_mid:.2f} px, y_end {e_end:.2f} px")
+    print(
+        f"photo: profile max {dist.max():.2f} px, rms {np.sqrt(np.mean(dist**2)):.2f} px, y_mid {e_mid:.2f} px, y_end {e_end:.2f} px"
+    )
     assert dist.max() < 2.0 and e_mid < 2.0 and e_end < 2.0
     assert not (out / "axial_profile.csv").exists()  # a photo through the end wall shows no axial profile
     assert sorted(p.name for p in out.iterdir()) == ["azimuthal.png", "azimuthal_profile.csv", "surface.json"]
@@ -295,13 +331,23 @@ def _bad_cases(tmp_path, frames):
     _write_dump(full, [P, P])
     lines = full.read_text().splitlines(keepends=True)
     (tmp_path / "trunc.dump").write_text("".join(lines[:-50]))
-    cases["truncated dump"] = (tmp_path / "trunc.dump", [], r"frame 1 \(line \d+\): truncated: NUMBER OF ATOMS says 300, found 250")
+    cases["truncated dump"] = (
+        tmp_path / "trunc.dump",
+        [],
+        r"frame 1 \(line \d+\): truncated: NUMBER OF ATOMS says 300, found 250",
+    )
     raw = gzip.compress(full.read_bytes())
     (tmp_path / "trunc.dump.gz").write_bytes(raw[: len(raw) // 2])
     cases["truncated gz"] = (tmp_path / "trunc.dump.gz", [], "truncated or corrupt gzip")
     _write_dump(tmp_path / "noz.dump", [P], columns="id x y radius")
     cases["dump missing column"] = (tmp_path / "noz.dump", [], r"frame 0 \(line 9\): ITEM: ATOMS lacks column z")
-    np.savetxt(tmp_path / "noz.csv", np.c_[np.zeros(len(P)), np.arange(len(P)), P[:, :2]], delimiter=",", header="t,id,x,y", comments="")
+    np.savetxt(
+        tmp_path / "noz.csv",
+        np.c_[np.zeros(len(P)), np.arange(len(P)), P[:, :2]],
+        delimiter=",",
+        header="t,id,x,y",
+        comments="",
+    )
     cases["csv missing column"] = (tmp_path / "noz.csv", [], "line 1: missing column z")
     _write_dump(tmp_path / "mm.dump", [P * 1000.0])
     cases["no particles in the drum"] = (tmp_path / "mm.dump", [], "no particles inside the drum")
@@ -310,7 +356,11 @@ def _bad_cases(tmp_path, frames):
     from skimage import io
 
     io.imsave(tmp_path / "small.png", np.full((100, 120), 128, np.uint8), check_contrast=False)
-    cases["circle outside image"] = (tmp_path / "small.png", ["--centre", "60", "50", "--radius-px", "55"], "drum circle .* lies outside")
+    cases["circle outside image"] = (
+        tmp_path / "small.png",
+        ["--centre", "60", "50", "--radius-px", "55"],
+        "drum circle .* lies outside",
+    )
     return cases
 
 

@@ -21,8 +21,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxdrum
 import fitting
+import jaxdrum
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,8 +85,9 @@ def test_converges_from_spread_starting_guesses(clean, eta0, mu0):
 def test_any_continuous_input_can_be_fitted(clean):
     """Fill (a bounded input, fitted as a logistic) alongside eta and mu: two profiles give four
     numbers for three parameters, so all three are recovered from noise-free data."""
-    cal = dataclasses.replace(clean, parameters=("granular_viscosity", "friction", "fill"),
-                              start=np.array([0.01, 0.3, 0.3]))
+    cal = dataclasses.replace(
+        clean, parameters=("granular_viscosity", "friction", "fill"), start=np.array([0.01, 0.3, 0.3])
+    )
     r = fitting.fit(cal)
     assert r.converged, r.message
     np.testing.assert_allclose(r.value, [*TRUTH_V, 0.35], rtol=1e-6)
@@ -162,7 +163,7 @@ def eta_speed_single(tmp_path_factory):
     (d / "cal.toml").write_text(
         "[drum]\nradius = 0.15\nlength = 0.30\n[material]\ngranular_viscosity = 0.01\nfriction = 0.45\n"
         "[operation]\nfill = 0.35\ncritical_speed_fraction = 0.3\n"
-        "[fit]\nparameters = [\"eta\", \"omega\"]\n[[experiment]]\nprofile = \"p.csv\"\n"
+        '[fit]\nparameters = ["eta", "omega"]\n[[experiment]]\nprofile = "p.csv"\n'
     )
     cal = fitting.load_calibration(d / "cal.toml")
     return cal, fitting.fit(cal)
@@ -192,7 +193,9 @@ def test_two_speeds_identify_eta(tmp_path):
     wall = time.perf_counter() - t0
     assert rc == 0
     d = json.loads((out / "fit.json").read_text())
-    print(f"jaxdrum fit on the shipped example: {wall:.1f} s, {d['iterations']} iterations, {d['evaluations']} evaluations")
+    print(
+        f"jaxdrum fit on the shipped example: {wall:.1f} s, {d['iterations']} iterations, {d['evaluations']} evaluations"
+    )
     assert d["converged"] is True
     assert not any("not identifiable" in w for w in d["warnings"])
     for name, truth in TRUTH.items():
@@ -210,8 +213,10 @@ def test_paper_table1_target():
     """Which eta reproduces the paper's y_mid = -1.92 cm, y_end = 16.34 cm with mu = 0.4?"""
     t = fitting.paper_target_eta()
     assert t.converged
-    print(f"Table I target: eta = {t.eta:.6g} Pa s (least squares), y_end alone {t.eta_y_end:.6g}, "
-          f"y_mid alone {t.eta_y_mid:.6g}; (eta, mu) free: ({t.eta_free:.6g}, {t.mu_free:.4g})")
+    print(
+        f"Table I target: eta = {t.eta:.6g} Pa s (least squares), y_end alone {t.eta_y_end:.6g}, "
+        f"y_mid alone {t.eta_y_mid:.6g}; (eta, mu) free: ({t.eta_free:.6g}, {t.mu_free:.4g})"
+    )
     # each single-height eta reproduces its height, checked with jaxdrum's own simulator
     sim = jaxdrum.compiled_simulator(("azimuthal",), batched=True)
     base = jaxdrum.Inputs().as_arrays()
@@ -236,11 +241,15 @@ GOOD_CSV = (DATA / "synthetic_30pct.csv").read_text()
 def _calib(tmp_path, toml: str | None = None, csv: str | None = None, csv2: str | None = None) -> Path:
     (tmp_path / "a.csv").write_text(GOOD_CSV if csv is None else csv)
     (tmp_path / "b.csv").write_text((DATA / "synthetic_55pct.csv").read_text() if csv2 is None else csv2)
-    text = toml if toml is not None else (
-        "[drum]\nradius = 0.15\nlength = 0.30\n[material]\ngranular_viscosity = 0.01\nfriction = 0.3\n"
-        "[operation]\nfill = 0.35\n[fit]\nparameters = [\"granular_viscosity\", \"friction\"]\n"
-        "[[experiment]]\ncritical_speed_fraction = 0.3\nprofile = \"a.csv\"\n"
-        "[[experiment]]\ncritical_speed_fraction = 0.55\nprofile = \"b.csv\"\n"
+    text = (
+        toml
+        if toml is not None
+        else (
+            "[drum]\nradius = 0.15\nlength = 0.30\n[material]\ngranular_viscosity = 0.01\nfriction = 0.3\n"
+            '[operation]\nfill = 0.35\n[fit]\nparameters = ["granular_viscosity", "friction"]\n'
+            '[[experiment]]\ncritical_speed_fraction = 0.3\nprofile = "a.csv"\n'
+            '[[experiment]]\ncritical_speed_fraction = 0.55\nprofile = "b.csv"\n'
+        )
     )
     (tmp_path / "cal.toml").write_text(text)
     return tmp_path / "cal.toml"
@@ -296,12 +305,15 @@ def test_bad_profile_rows(tmp_path, capsys, case):
     assert f"a.csv:{line}:" in err
 
 
-@pytest.mark.parametrize("header, msg", [
-    ("z,height,sigma", "unknown column 'height'"),
-    ("z,y,sigm", "unknown column 'sigm' (did you mean 'sigma'?)"),
-    ("z,sigma", "missing column y"),
-    ("y,y,sigma", "appears twice"),
-])
+@pytest.mark.parametrize(
+    "header, msg",
+    [
+        ("z,height,sigma", "unknown column 'height'"),
+        ("z,y,sigm", "unknown column 'sigm' (did you mean 'sigma'?)"),
+        ("z,sigma", "missing column y"),
+        ("y,y,sigma", "appears twice"),
+    ],
+)
 def test_bad_profile_header(tmp_path, capsys, header, msg):
     lines = GOOD_CSV.splitlines()
     lines[_HEAD - 1] = header
@@ -311,7 +323,9 @@ def test_bad_profile_header(tmp_path, capsys, header, msg):
 
 def test_too_few_points(tmp_path, capsys):
     lines = GOOD_CSV.splitlines()[: _HEAD + 1]
-    _expect_error(capsys, _calib(tmp_path, csv="\n".join(lines) + "\n"), "a.csv: 1 data point, fewer than the 2 fitted parameters")
+    _expect_error(
+        capsys, _calib(tmp_path, csv="\n".join(lines) + "\n"), "a.csv: 1 data point, fewer than the 2 fitted parameters"
+    )
 
 
 def test_empty_profile(tmp_path, capsys):
@@ -333,33 +347,51 @@ _TOML = (
     "[drum]\nradius = 0.15\nlength = 0.30\n[material]\ngranular_viscosity = 0.01\nfriction = 0.3\n"
     "[operation]\nfill = 0.35\n"
 )
-_FIT = "[fit]\nparameters = [\"granular_viscosity\", \"friction\"]\n"
-_EXP = "[[experiment]]\ncritical_speed_fraction = 0.3\nprofile = \"a.csv\"\n"
+_FIT = '[fit]\nparameters = ["granular_viscosity", "friction"]\n'
+_EXP = '[[experiment]]\ncritical_speed_fraction = 0.3\nprofile = "a.csv"\n'
 
 
-@pytest.mark.parametrize("toml, msg", [
-    (_TOML + "[fit]\nparameters = [\"granular_viscocity\", \"friction\"]\n" + _EXP, "(did you mean 'granular_viscosity'?)"),
-    (_TOML + "[fit]\nparamters = [\"eta\"]\n" + _EXP, "fit.paramters: unknown key (did you mean 'parameters'?)"),
-    (_TOML + "[fit]\nparameters = [\"critical_speed_fraction\"]\n" + _EXP, "cannot be fitted"),
-    (_TOML + "[fit]\nparameters = [\"eta\", \"granular_viscosity\"]\n" + _EXP, "names the same input twice"),
-    (_TOML + "[fit]\nparameters = []\n" + _EXP, "must be a non-empty list"),
-    (_TOML + _EXP, "[fit]: missing"),
-    (_TOML + _FIT, "[[experiment]]: missing"),
-    (_TOML + _FIT + "[[experiment]]\nfil = 0.3\nprofile = \"a.csv\"\n", "experiment[1].fil: unknown key (did you mean 'fill'?)"),
-    (_TOML + _FIT + "[[experiment]]\nfriction = 0.4\nprofile = \"a.csv\"\n", "experiment[1].friction: friction is a fitted parameter"),
-    (_TOML + _FIT + "[[experiment]]\nfill = 0.35\n", "experiment[1].profile: missing"),
-    (_TOML + _FIT + "[[experiment]]\nfill = 1.5\nprofile = \"a.csv\"\n", "experiment[1]: operation.fill = 1.5"),
-    (_TOML + _FIT + "[[experiment]]\ncritical_speed_fraction = 1.2\nprofile = \"a.csv\"\n", "experiment[1]: operation.critical_speed_fraction = 1.2"),
-    (_TOML + _FIT + _EXP + _EXP, "repeats the name of experiment[1]"),
-    (_TOML.replace("friction = 0.3", "friction = 0.0") + _FIT + _EXP, "must lie strictly inside (0, sqrt(3))"),
-    (_TOML.replace("friction = 0.3", "friction = 1.8") + _FIT + _EXP, "material.friction = 1.8"),
-    (_TOML + "[sweep]\n\"operation.fill\" = [0.3, 0.4]\n" + _FIT + _EXP, "[sweep]: a calibration file takes no sweep"),
-    (_TOML + "[fitt]\n" + _EXP, "[fitt]: unknown table"),
-    (_TOML + _FIT + "[experiment\n", "invalid TOML"),
-    (_TOML + "[simulate]\neffects = [\"azimuthal\"]\n" + _FIT + _EXP, "simulate.effects: not used by a calibration"),
-    (_TOML + "[simulate]\naxial_points = 51\n" + _FIT + _EXP, "simulate.axial_points: not used by a calibration"),
-    (_TOML + "[simulate]\nchunk_size = 8\n" + _FIT + _EXP, "simulate.chunk_size: not used by a calibration"),
-])
+@pytest.mark.parametrize(
+    "toml, msg",
+    [
+        (
+            _TOML + '[fit]\nparameters = ["granular_viscocity", "friction"]\n' + _EXP,
+            "(did you mean 'granular_viscosity'?)",
+        ),
+        (_TOML + '[fit]\nparamters = ["eta"]\n' + _EXP, "fit.paramters: unknown key (did you mean 'parameters'?)"),
+        (_TOML + '[fit]\nparameters = ["critical_speed_fraction"]\n' + _EXP, "cannot be fitted"),
+        (_TOML + '[fit]\nparameters = ["eta", "granular_viscosity"]\n' + _EXP, "names the same input twice"),
+        (_TOML + "[fit]\nparameters = []\n" + _EXP, "must be a non-empty list"),
+        (_TOML + _EXP, "[fit]: missing"),
+        (_TOML + _FIT, "[[experiment]]: missing"),
+        (
+            _TOML + _FIT + '[[experiment]]\nfil = 0.3\nprofile = "a.csv"\n',
+            "experiment[1].fil: unknown key (did you mean 'fill'?)",
+        ),
+        (
+            _TOML + _FIT + '[[experiment]]\nfriction = 0.4\nprofile = "a.csv"\n',
+            "experiment[1].friction: friction is a fitted parameter",
+        ),
+        (_TOML + _FIT + "[[experiment]]\nfill = 0.35\n", "experiment[1].profile: missing"),
+        (_TOML + _FIT + '[[experiment]]\nfill = 1.5\nprofile = "a.csv"\n', "experiment[1]: operation.fill = 1.5"),
+        (
+            _TOML + _FIT + '[[experiment]]\ncritical_speed_fraction = 1.2\nprofile = "a.csv"\n',
+            "experiment[1]: operation.critical_speed_fraction = 1.2",
+        ),
+        (_TOML + _FIT + _EXP + _EXP, "repeats the name of experiment[1]"),
+        (_TOML.replace("friction = 0.3", "friction = 0.0") + _FIT + _EXP, "must lie strictly inside (0, sqrt(3))"),
+        (_TOML.replace("friction = 0.3", "friction = 1.8") + _FIT + _EXP, "material.friction = 1.8"),
+        (
+            _TOML + '[sweep]\n"operation.fill" = [0.3, 0.4]\n' + _FIT + _EXP,
+            "[sweep]: a calibration file takes no sweep",
+        ),
+        (_TOML + "[fitt]\n" + _EXP, "[fitt]: unknown table"),
+        (_TOML + _FIT + "[experiment\n", "invalid TOML"),
+        (_TOML + '[simulate]\neffects = ["azimuthal"]\n' + _FIT + _EXP, "simulate.effects: not used by a calibration"),
+        (_TOML + "[simulate]\naxial_points = 51\n" + _FIT + _EXP, "simulate.axial_points: not used by a calibration"),
+        (_TOML + "[simulate]\nchunk_size = 8\n" + _FIT + _EXP, "simulate.chunk_size: not used by a calibration"),
+    ],
+)
 def test_bad_calibration_file(tmp_path, capsys, toml, msg):
     cal = _calib(tmp_path, toml=toml)
     err = _expect_error(capsys, cal, msg)
@@ -379,13 +411,17 @@ def test_start_where_the_solve_fails(tmp_path, capsys):
 
     The solver now converges over the whole valid range (Lambda down to 1e-15 was checked), so
     the failing start is eta = 1e-320 Pa s: positive, hence valid, but Lambda overflows to inf."""
-    toml = (_TOML.replace("granular_viscosity = 0.01", "granular_viscosity = 1e-320") + _FIT + _EXP
-            + "[[experiment]]\ncritical_speed_fraction = 0.55\nprofile = \"b.csv\"\n")
+    toml = (
+        _TOML.replace("granular_viscosity = 0.01", "granular_viscosity = 1e-320")
+        + _FIT
+        + _EXP
+        + '[[experiment]]\ncritical_speed_fraction = 0.55\nprofile = "b.csv"\n'
+    )
     _expect_error(capsys, _calib(tmp_path, toml=toml), "the surface solve fails at the starting guess for experiment a")
 
 
 def test_profile_reader_format(tmp_path):
-    (tmp_path / "p.csv").write_text("# a comment, with \"quotes\n\n y , z \n0.1, 0.0\n0.12,0.05\n")
+    (tmp_path / "p.csv").write_text('# a comment, with "quotes\n\n y , z \n0.1, 0.0\n0.12,0.05\n')
     p = fitting.read_profile(tmp_path / "p.csv")
     np.testing.assert_array_equal(p.z, [0.0, 0.05])
     np.testing.assert_array_equal(p.y, [0.1, 0.12])
@@ -408,9 +444,11 @@ def test_nothing_written_when_writing_fails(clean_fit, tmp_path, monkeypatch):
 def test_jaxdrum_does_not_import_fitting():
     """jaxdrum never imports the inverse layer; `jaxdrum fit` reaches it only through the
     jaxdrum.commands entry point, which loads the light fitting.cli alone."""
-    code = ("import sys, jaxdrum; assert not any(m.startswith('fitting') for m in sys.modules); "
-            "import jaxdrum.cli; jaxdrum.cli.build_parser(); "
-            "assert 'fitting.cli' in sys.modules and 'fitting._fit' not in sys.modules")
+    code = (
+        "import sys, jaxdrum; assert not any(m.startswith('fitting') for m in sys.modules); "
+        "import jaxdrum.cli; jaxdrum.cli.build_parser(); "
+        "assert 'fitting.cli' in sys.modules and 'fitting._fit' not in sys.modules"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
     for f in (ROOT / "jaxdrum").glob("*.py"):
         text = f.read_text()
@@ -435,7 +473,9 @@ def test_calibration_notebook_executes():
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     try:
-        NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
+        NotebookClient(
+            nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "notebooks")}}
+        ).execute()
     finally:
         for k, v in old.items():
             if v is None:

@@ -17,13 +17,12 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from reference import reference_surface, slope_root
 from scipy import integrate, optimize
 
 import fitting
 import jaxdrum
 from jaxdrum.cli import main
-
-from reference import reference_surface, slope_root
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "fitting" / "data"
@@ -52,8 +51,11 @@ def _reference_branches(Lam, mu, alpha):
     p0 = [-d * math.sin(th0), d * math.cos(th0)]
     sols = []
     for sign in (1.0, -1.0):
-        sols.append(integrate.solve_ivp(rhs(sign), (0.0, 4.0), p0, method="DOP853", rtol=1e-11, atol=1e-12,
-                                        events=shell, dense_output=True))
+        sols.append(
+            integrate.solve_ivp(
+                rhs(sign), (0.0, 4.0), p0, method="DOP853", rtol=1e-11, atol=1e-12, events=shell, dense_output=True
+            )
+        )
     return d, sols
 
 
@@ -67,8 +69,9 @@ def _reference_distance(p, sols):
         q = sol.sol(grid)
         k = int(np.argmin((q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2))
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-        res = optimize.minimize_scalar(lambda s: float(np.sum((sol.sol(s) - p) ** 2)), bounds=(lo, hi), method="bounded",
-                                       options={"xatol": 1e-13})
+        res = optimize.minimize_scalar(
+            lambda s: float(np.sum((sol.sol(s) - p) ** 2)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-13}
+        )
         if best is None or res.fun < best[0]:
             s = res.x
             tangent = sign * (sol.sol(s + 1e-6) - sol.sol(s - 1e-6))  # toe -> shoulder direction
@@ -88,8 +91,13 @@ def test_distance_matches_independent_scipy_curve(Lam, mu, alpha):
     curve = jaxdrum.differentiable_curve(surf.inflection_distance, Lam, mu, surf.fallback, 257)
     rng = np.random.default_rng(1)
     # points near the reference curve (both sides, up to 0.05 R), and a few far from it
-    ref_pts = np.concatenate([sols[1].sol(np.linspace(0.02, sols[1].t_events[0][0] - 0.02, 6)),
-                              sols[0].sol(np.linspace(0.02, sols[0].t_events[0][0] - 0.02, 6))], axis=1).T
+    ref_pts = np.concatenate(
+        [
+            sols[1].sol(np.linspace(0.02, sols[1].t_events[0][0] - 0.02, 6)),
+            sols[0].sol(np.linspace(0.02, sols[0].t_events[0][0] - 0.02, 6)),
+        ],
+        axis=1,
+    ).T
     pts = ref_pts + rng.uniform(-0.05, 0.05, ref_pts.shape)
     pts = np.concatenate([pts, [[0.0, 0.0], [-0.5, 0.6], [0.4, -0.7]]])
     got = np.asarray(jaxdrum.curve_distance(pts, curve))
@@ -111,7 +119,9 @@ def example():
 
 @pytest.fixture(scope="module")
 def truth_curves(example):
-    return fitting.model_cross_sections([e.inputs.replace(granular_viscosity=TRUTH[0], friction=TRUTH[1]) for e in example.experiments])
+    return fitting.model_cross_sections(
+        [e.inputs.replace(granular_viscosity=TRUTH[0], friction=TRUTH[1]) for e in example.experiments]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +170,9 @@ def test_loss_gradient_matches_finite_differences(example):
         rp, rm = (np.asarray(evaluate(u0 + s * e, data)["r"]) for s in (1, -1))
         fd_loss = (0.5 * rp @ rp - 0.5 * rm @ rm) / (2 * h)
         assert out["grad"][j] == pytest.approx(fd_loss, rel=1e-5)
-        np.testing.assert_allclose(out["J"][:, j], (rp - rm) / (2 * h), rtol=1e-4, atol=1e-5 * np.abs(out["J"][:, j]).max())
+        np.testing.assert_allclose(
+            out["J"][:, j], (rp - rm) / (2 * h), rtol=1e-4, atol=1e-5 * np.abs(out["J"][:, j]).max()
+        )
 
 
 def test_nearly_flat_surface_says_lambda_is_only_bounded(example):
@@ -205,7 +217,9 @@ def test_joint_axial_and_cross_section_fit(joint, example_fit, tmp_path):
     out = fitting.write_fit(r, tmp_path / "out")
     d = json.loads((tmp_path / "out" / "fit.json").read_text())
     e0, e1 = d["experiments"]
-    assert set(e0["rms_residual_by_profile"]) == {"axial", "azimuthal"} and set(e1["rms_residual_by_profile"]) == {"azimuthal"}
+    assert set(e0["rms_residual_by_profile"]) == {"axial", "azimuthal"} and set(e1["rms_residual_by_profile"]) == {
+        "azimuthal"
+    }
     rms = e0["rms_residual_by_profile"]["azimuthal"]
     assert rms["particle_diameters"] == pytest.approx(rms["m"] / 0.003)  # Table I particle diameter
     assert d["n_points"] == 41 + 80
@@ -221,8 +235,8 @@ def _calib(tmp_path, xs: str) -> Path:
     (tmp_path / "a.csv").write_text(xs)
     (tmp_path / "cal.toml").write_text(
         "[drum]\nradius = 0.15\nlength = 0.30\n[material]\ngranular_viscosity = 0.01\nfriction = 0.3\n"
-        "[operation]\nfill = 0.35\n[fit]\nparameters = [\"granular_viscosity\", \"friction\"]\n"
-        "[[experiment]]\ncritical_speed_fraction = 0.3\nazimuthal_profile = \"a.csv\"\n"
+        '[operation]\nfill = 0.35\n[fit]\nparameters = ["granular_viscosity", "friction"]\n'
+        '[[experiment]]\ncritical_speed_fraction = 0.3\nazimuthal_profile = "a.csv"\n'
     )
     return tmp_path / "cal.toml"
 
@@ -246,12 +260,15 @@ def _expect_error(capsys, cal: Path, *fragments):
     return err
 
 
-@pytest.mark.parametrize("row, msg", [
-    ("0.2,0.1,0.0002", "is outside the drum: its distance from the axis"),
-    ("0.01,abc,0.0002", "column y: 'abc' is not a number"),
-    ("0.01,0.02", "expected 3 cells (x, y, sigma), got 2"),
-    ("0.01,0.02,-1", "sigma = -1.0 m: must be > 0"),
-])
+@pytest.mark.parametrize(
+    "row, msg",
+    [
+        ("0.2,0.1,0.0002", "is outside the drum: its distance from the axis"),
+        ("0.01,abc,0.0002", "column y: 'abc' is not a number"),
+        ("0.01,0.02", "expected 3 cells (x, y, sigma), got 2"),
+        ("0.01,0.02,-1", "sigma = -1.0 m: must be > 0"),
+    ],
+)
 def test_bad_cross_section_rows(tmp_path, capsys, row, msg):
     text, line = _replace_row(3, row)
     err = _expect_error(capsys, _calib(tmp_path, text), msg)
@@ -262,13 +279,19 @@ def test_cross_section_without_x_column(tmp_path, capsys):
     text = GOOD_XS.replace("x,y,sigma", "z,y,sigma")
     err = _expect_error(capsys, _calib(tmp_path, text), "unknown column 'z'", "x, y and optionally sigma")
     assert f"a.csv:{_HEAD}:" in err
-    no_x = "\n".join(l if l.startswith("#") else l.split(",", 1)[1] for l in GOOD_XS.splitlines()) + "\n"  # header y,sigma
+    no_x = (
+        "\n".join(l if l.startswith("#") else l.split(",", 1)[1] for l in GOOD_XS.splitlines()) + "\n"
+    )  # header y,sigma
     _expect_error(capsys, _calib(tmp_path, no_x), "missing column x;")
 
 
 def test_cross_section_too_short_or_too_few_points(tmp_path, capsys):
     lines = GOOD_XS.splitlines()
-    _expect_error(capsys, _calib(tmp_path, "\n".join(lines[: _HEAD + 1]) + "\n"), "a.csv: 1 data point, fewer than the 2 fitted parameters")
+    _expect_error(
+        capsys,
+        _calib(tmp_path, "\n".join(lines[: _HEAD + 1]) + "\n"),
+        "a.csv: 1 data point, fewer than the 2 fitted parameters",
+    )
     _expect_error(capsys, _calib(tmp_path, "\n".join(lines[: _HEAD + 3]) + "\n"), "less than R / 2")
 
 

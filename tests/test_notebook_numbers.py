@@ -57,7 +57,9 @@ def _decimals(text: str) -> float:
 @pytest.fixture(scope="module")
 def sim():
     """One compiled, batched simulator (azimuthal + axial, Jacobian in eta, omega, mu) for every check."""
-    return jaxdrum.compiled_simulator(("azimuthal", "axial"), ("eta", "omega", "mu"), jaxdrum.SolverSettings(), 101, True)
+    return jaxdrum.compiled_simulator(
+        ("azimuthal", "axial"), ("eta", "omega", "mu"), jaxdrum.SolverSettings(), 101, True
+    )
 
 
 def _run(sim, n: int = 8, **fields):
@@ -86,7 +88,11 @@ def test_sweeps_speed_curve(sim):
         out = _run(sim, speed=np.array([frac, grid[j - 1], grid[j]]) * omega_c)
         v, lo, hi = out["axial"]["V_disp"] * 100
         interp = abs(v - (lo + (hi - lo) * (frac - grid[j - 1]) / (grid[j] - grid[j - 1])))
-        assert abs(float(printed.group(1)) - v) <= _decimals(printed.group(1)) + interp + 1e-9, (pct, printed.group(1), v)
+        assert abs(float(printed.group(1)) - v) <= _decimals(printed.group(1)) + interp + 1e-9, (
+            pct,
+            printed.group(1),
+            v,
+        )
 
 
 def test_sweeps_fill_table(sim):
@@ -104,7 +110,12 @@ def test_sweeps_fill_table(sim):
             v = out[col][key][i] * 100
             lo, hi = nb[col][key] * 100
             interp = abs(v - (lo + (hi - lo) * (a - grid[j - 1]) / (grid[j] - grid[j - 1])))
-            assert abs(float(m.group(group)) - v) <= _decimals(m.group(group)) + interp + 1e-9, (a, key, m.group(group), v)
+            assert abs(float(m.group(group)) - v) <= _decimals(m.group(group)) + interp + 1e-9, (
+                a,
+                key,
+                m.group(group),
+                v,
+            )
 
 
 def test_sweeps_length_doubling(sim):
@@ -124,7 +135,12 @@ def test_sensitivity_table1_log_jacobian(sim):
     el = _run(sim, fill=np.array([0.4]))["elasticities"]
     for i, o in enumerate(("y_mid", "y_end", "V_disp")):
         for k, n in enumerate(("eta", "omega", "mu")):
-            assert abs(float(printed[i][k]) - el[o][n][0]) <= _decimals(printed[i][k]) + 1e-12, (o, n, printed[i][k], el[o][n][0])
+            assert abs(float(printed[i][k]) - el[o][n][0]) <= _decimals(printed[i][k]) + 1e-12, (
+                o,
+                n,
+                printed[i][k],
+                el[o][n][0],
+            )
 
 
 def test_sensitivity_elasticity_extremes(sim):
@@ -132,7 +148,9 @@ def test_sensitivity_elasticity_extremes(sim):
     grid points the notebook names."""
     text = _printed("sensitivity", "def where_max")
     lo, s_lo, f_lo, hi, s_hi, f_hi = _find(
-        text, rf"elasticity of V_disp to eta: from {NUM} \(at {NUM} % of critical, fill {NUM}\) to {NUM} \(at {NUM} %, fill {NUM}\)")
+        text,
+        rf"elasticity of V_disp to eta: from {NUM} \(at {NUM} % of critical, fill {NUM}\) to {NUM} \(at {NUM} %, fill {NUM}\)",
+    )
     speeds, fills = np.geomspace(0.005, 0.95, 32), np.linspace(0.08, 0.92, 25)
     i_lo, i_hi = int(np.argmin(abs(speeds * 100 - s_lo))), int(np.argmin(abs(speeds * 100 - s_hi)))
     j_lo, j_hi = int(np.argmin(abs(fills - f_lo))), int(np.argmin(abs(fills - f_hi)))
@@ -159,7 +177,9 @@ def test_a_stale_number_fails(sim, monkeypatch):
     text = _printed("sensitivity", "log-Jacobian at Table I")
     first = re.findall(NUM, text.split("log-Jacobian at Table I")[1].split("\n")[1])[0]
     changed = f"{float(first) + 2e-6:.6f}"
-    monkeypatch.setattr(sys.modules[__name__], "_printed", lambda name, marker: text.replace(first, changed, 1), raising=True)
+    monkeypatch.setattr(
+        sys.modules[__name__], "_printed", lambda name, marker: text.replace(first, changed, 1), raising=True
+    )
     with pytest.raises(AssertionError):
         test_sensitivity_table1_log_jacobian(sim)
 
@@ -177,12 +197,22 @@ def test_dem_validation_fit_at_10_percent():
     dem = Path(fitting.__file__).resolve().parent / "data" / "dem"
     scene = tomllib.loads((dem / "fill35_crit10.toml").read_text())
     surf = json.loads((dem / "fill35_crit10" / "surface.json").read_text())
-    cal = fitting.parse_calibration({
-        "drum": scene["drum"], "material": {**scene["material"], "granular_viscosity": 0.01, "friction": 0.5},
-        "fit": {"parameters": ["granular_viscosity", "friction"]},
-        "experiment": [{"name": "fill35_crit10", "critical_speed_fraction": scene["operation"]["critical_speed_fraction"],
-                        "fill": surf["fill"]["value"], "azimuthal_profile": "fill35_crit10/azimuthal_profile.csv"}],
-    }, base_dir=dem)
+    cal = fitting.parse_calibration(
+        {
+            "drum": scene["drum"],
+            "material": {**scene["material"], "granular_viscosity": 0.01, "friction": 0.5},
+            "fit": {"parameters": ["granular_viscosity", "friction"]},
+            "experiment": [
+                {
+                    "name": "fill35_crit10",
+                    "critical_speed_fraction": scene["operation"]["critical_speed_fraction"],
+                    "fill": surf["fill"]["value"],
+                    "azimuthal_profile": "fill35_crit10/azimuthal_profile.csv",
+                }
+            ],
+        },
+        base_dir=dem,
+    )
     f = fitting.fit(cal)
     out = f.as_dict()["experiments"][0]
     for printed, value in ((eta, f["eta"]), (mu, f["mu"]), (lam, f.Lambda[0])):  # printed to 4 significant digits

@@ -25,14 +25,21 @@ from jaxdrum import INPUT_FIELDS, Inputs, SolverSettings
 G = 9.81
 TABLE1 = Inputs()
 LANES = ("base", "mirror", "scaled", "faster", "rougher")
-PROPERTY_SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
-                             suppress_health_check=[HealthCheck.too_slow])
+PROPERTY_SETTINGS = settings(
+    max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 def _lambda_coefficient(R):
     """Lambda * f * eta for Table I material in a drum of radius R at fraction f of critical (Eq. [4])."""
     rho_b = float(TABLE1.particle_density) * float(TABLE1.solids_fraction)
-    P0 = rho_b * G * float(TABLE1.layer_depth) * float(TABLE1.particle_diameter) * math.cos(math.radians(float(TABLE1.repose_angle)))
+    P0 = (
+        rho_b
+        * G
+        * float(TABLE1.layer_depth)
+        * float(TABLE1.particle_diameter)
+        * math.cos(math.radians(float(TABLE1.repose_angle)))
+    )
     return 2 * P0**3 / (3 * math.sqrt(G / R) * rho_b**2 * G**2 * R**2)
 
 
@@ -88,7 +95,8 @@ def _lane(out, name):
     j = LANES.index(name)
     az = out["azimuthal"]
     return {k: float(v[j]) for k, v in az.items()} | {
-        "V_disp": float(out["axial"]["V_disp"][j]), "alpha_z": float(out["chou_lee"]["alpha_z"][j]),
+        "V_disp": float(out["axial"]["V_disp"][j]),
+        "alpha_z": float(out["chou_lee"]["alpha_z"][j]),
         "Lambda": float(out["Lambda"][j]),
     }
 

@@ -7,9 +7,9 @@ import math
 import jax
 import numpy as np
 import pytest
+from reference import TABLE1, reference_features, reference_fill_at, reference_lambda, reference_surface
 
 import jaxdrum
-from reference import TABLE1, reference_features, reference_fill_at, reference_lambda, reference_surface
 
 R, L = 0.238, 0.476
 SPEEDS = (0.01, 0.2, 0.4, 0.6, 0.85)  # fraction of critical
@@ -73,5 +73,7 @@ def test_fill_constraint_residual(grid, reference):
     az = grid["azimuthal"]
     assert np.abs(az["fill_residual"]).max() < 1e-12
     np.testing.assert_array_equal(az["fill_residual"], az["fill"] - fills)
-    ref = np.array([reference_fill_at(_reference_lambda(c[0]), c[2], d / R) for c, d in zip(CASES, az["inflection_distance"])])
+    ref = np.array(
+        [reference_fill_at(_reference_lambda(c[0]), c[2], d / R) for c, d in zip(CASES, az["inflection_distance"])]
+    )
     assert np.abs(ref - fills).max() < 1e-10  # the discretisation error of the returned curve

@@ -59,8 +59,12 @@ def held(jac_fn):
     return x, jax.device_get(jac_fn(x))
 
 
-OUTPUT_PATH = {"y_mid": ("azimuthal", "y_mid"), "y_end": ("azimuthal", "y_end"),
-               "V_disp": ("axial", "V_disp"), "alpha_z": ("chou_lee", "alpha_z")}
+OUTPUT_PATH = {
+    "y_mid": ("azimuthal", "y_mid"),
+    "y_end": ("azimuthal", "y_end"),
+    "V_disp": ("axial", "V_disp"),
+    "alpha_z": ("chou_lee", "alpha_z"),
+}
 
 
 def _value(out, name):
@@ -119,10 +123,12 @@ def test_eta_omega_degeneracy_and_lambda_structure(held):
 
 
 def test_scene_sensitivities_reach_results_files_and_netcdf(tmp_path, jac_fn):
-    scene = jaxdrum.parse_scene({
-        "simulate": {"sensitivities": "all", "chunk_size": BATCH},
-        "sweep": {"operation.fill": [0.3, 0.5], "operation.critical_speed_fraction": [0.2, 0.5, 0.8]},
-    })
+    scene = jaxdrum.parse_scene(
+        {
+            "simulate": {"sensitivities": "all", "chunk_size": BATCH},
+            "sweep": {"operation.fill": [0.3, 0.5], "operation.critical_speed_fraction": [0.2, 0.5, 0.8]},
+        }
+    )
     assert scene.sensitivities == tuple(INPUT_FIELDS)
     res = jaxdrum.run_scene(scene, progress=False)
     files = {p.name for p in jaxdrum.write_results(res, tmp_path, figures=False)}
@@ -159,10 +165,17 @@ def test_scene_sensitivities_reach_results_files_and_netcdf(tmp_path, jac_fn):
         assert str(ds["regime"].sel(at).values) == res.regime[i]
     assert json.loads(ds.attrs["scene"])["sweep"]["mode"] == "grid"
 
-    zipped = jaxdrum.sweep_dataset(jaxdrum.run_scene(jaxdrum.parse_scene({
-        "simulate": {"sensitivities": "all", "chunk_size": BATCH},
-        "sweep": {"mode": "zip", "operation.fill": [0.2, 0.3, 0.4], "drum.length": [0.3, 0.4, 0.5]},
-    }), progress=False))
+    zipped = jaxdrum.sweep_dataset(
+        jaxdrum.run_scene(
+            jaxdrum.parse_scene(
+                {
+                    "simulate": {"sensitivities": "all", "chunk_size": BATCH},
+                    "sweep": {"mode": "zip", "operation.fill": [0.2, 0.3, 0.4], "drum.length": [0.3, 0.4, 0.5]},
+                }
+            ),
+            progress=False,
+        )
+    )
     assert zipped["azimuthal.y_end"].dims == ("case",)
     np.testing.assert_array_equal(zipped["drum.length"].values, [0.3, 0.4, 0.5])
 
@@ -245,23 +258,29 @@ def test_sensitivity_command_on_the_drum(tmp_path):
     assert len(rows) == 6 and rows[0]["output"] == "y_end" and float(rows[0]["S1_low"]) <= float(rows[0]["S1"])
 
 
-@pytest.mark.parametrize("text, message", [
-    ("", "[ranges]: missing"),
-    ('[ranges]\n"material.granular_viscocity" = [0.003, 0.009]', "did you mean 'material.granular_viscosity'"),
-    ('[ranges]\nmu = [0.6, 0.3]', "lower must be below upper"),
-    ('[ranges]\nmu = 0.4', "must be [lower, upper]"),
-    ('[ranges]\nmu = [0.4, 2.0]', 'ranges."mu"[1] = 2.0'),
-    ('[ranges]\n"operation.critical_speed_fraction" = [0.5, 1.2]', "valid range is (0, 1)"),
-    ('[ranges]\nmu = [0.3, 0.5]\nfriction = [0.3, 0.5]', "given twice"),
-    ('[ranges]\n"operation.speed" = [1, 2]\n"operation.critical_speed_fraction" = [0.2, 0.5]', "not both"),
-    ('[operation]\nspeed = 6.0\n[ranges]\n"drum.radius" = [0.2, 0.3]', "at a corner of the ranges"),
-    ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\nsamples = 1000', "sobol.samples = 1000: must be a power of 2"),
-    ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\noutputs = ["V_dsp"]', "did you mean 'V_disp'"),
-    ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\nsample = 64', "did you mean 'samples'"),
-    ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\nconf_level = 95', "sobol.conf_level = 95"),
-    ('[ranges]\nmu = [0.3, 0.5]\n[sweep]\n"operation.fill" = [0.2, 0.3]', "remove the [sweep] table"),
-    ('[ranges]\nmu = [0.3, 0.5]\n[simulate]\nsensitivities = ["eta"]', "simulate.sensitivities: not used by jaxdrum sensitivity"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "[ranges]: missing"),
+        ('[ranges]\n"material.granular_viscocity" = [0.003, 0.009]', "did you mean 'material.granular_viscosity'"),
+        ("[ranges]\nmu = [0.6, 0.3]", "lower must be below upper"),
+        ("[ranges]\nmu = 0.4", "must be [lower, upper]"),
+        ("[ranges]\nmu = [0.4, 2.0]", 'ranges."mu"[1] = 2.0'),
+        ('[ranges]\n"operation.critical_speed_fraction" = [0.5, 1.2]', "valid range is (0, 1)"),
+        ("[ranges]\nmu = [0.3, 0.5]\nfriction = [0.3, 0.5]", "given twice"),
+        ('[ranges]\n"operation.speed" = [1, 2]\n"operation.critical_speed_fraction" = [0.2, 0.5]', "not both"),
+        ('[operation]\nspeed = 6.0\n[ranges]\n"drum.radius" = [0.2, 0.3]', "at a corner of the ranges"),
+        ("[ranges]\nmu = [0.3, 0.5]\n[sobol]\nsamples = 1000", "sobol.samples = 1000: must be a power of 2"),
+        ('[ranges]\nmu = [0.3, 0.5]\n[sobol]\noutputs = ["V_dsp"]', "did you mean 'V_disp'"),
+        ("[ranges]\nmu = [0.3, 0.5]\n[sobol]\nsample = 64", "did you mean 'samples'"),
+        ("[ranges]\nmu = [0.3, 0.5]\n[sobol]\nconf_level = 95", "sobol.conf_level = 95"),
+        ('[ranges]\nmu = [0.3, 0.5]\n[sweep]\n"operation.fill" = [0.2, 0.3]', "remove the [sweep] table"),
+        (
+            '[ranges]\nmu = [0.3, 0.5]\n[simulate]\nsensitivities = ["eta"]',
+            "simulate.sensitivities: not used by jaxdrum sensitivity",
+        ),
+    ],
+)
 def test_sensitivity_scene_errors_are_one_line(tmp_path, text, message):
     p = tmp_path / "bad.toml"
     p.write_text(text)
@@ -281,10 +300,13 @@ def test_sensitivity_scene_accepts_aliases_and_defaults(tmp_path):
 
 # --------------------------------------------------------------------------- notebooks
 @pytest.mark.slow
-@pytest.mark.parametrize("name, expected", [
-    ("sweeps.ipynb", ["V_disp rises monotonically with speed: True", "V_disp(2R) / V_disp(R) = 2.000000"]),
-    ("sensitivity.ipynb", ["eta and omega elasticities agree to", "rank 1", "worst |fast - default|"]),
-])
+@pytest.mark.parametrize(
+    "name, expected",
+    [
+        ("sweeps.ipynb", ["V_disp rises monotonically with speed: True", "V_disp(2R) / V_disp(R) = 2.000000"]),
+        ("sensitivity.ipynb", ["eta and omega elasticities agree to", "rank 1", "worst |fast - default|"]),
+    ],
+)
 def test_notebook_executes_at_reduced_size(name, expected, monkeypatch):
     import nbformat
     from nbclient import NotebookClient

@@ -12,11 +12,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from reference import reference_surface
 
 import jaxdrum
 from jaxdrum import SolverSettings, solve_surface
 from jaxdrum import _surface as S
-from reference import reference_surface
 
 DEFAULT = SolverSettings()
 POINTS = ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start")
@@ -81,7 +81,9 @@ def test_fill_residual_reevaluated(result):
     for i in range(N_VALID):
         tier = int(result.fallback[i])
         scheme = [S._primary(DEFAULT), S._fixed(DEFAULT, S._refined(DEFAULT)), S._fallback(DEFAULT)][tier]
-        G, ok = S._features(jnp.asarray(result.inflection_distance[i]), jnp.asarray(CASES[i][0]), jnp.asarray(CASES[i][1]), scheme)
+        G, ok = S._features(
+            jnp.asarray(result.inflection_distance[i]), jnp.asarray(CASES[i][0]), jnp.asarray(CASES[i][1]), scheme
+        )
         assert bool(ok)
         # the reported fill is that of the returned curve (not extrapolated), and so is the residual
         assert abs(float(G[S._FILL]) - float(result.fill[i])) <= 1e-15, CASES[i]
@@ -149,7 +151,10 @@ def test_failed_lane_has_zero_tangent_not_nan():
     assert np.isfinite(np.asarray(g)).all() and float(g[0]) == 0.0
     # the good lane is bit-identical (value and derivative) beside a lane that solves
     benign = jnp.array([0.3, 0.2])
-    s2, g2 = jax.device_get(jax.jit(jax.vmap(lambda l: solve_surface(l, 0.0, 0.001, st)))(benign)), jax.jit(jax.grad(f))(benign)
+    s2, g2 = (
+        jax.device_get(jax.jit(jax.vmap(lambda l: solve_surface(l, 0.0, 0.001, st)))(benign)),
+        jax.jit(jax.grad(f))(benign),
+    )
     for k in POINTS + ("fill",):
         assert float(getattr(s2, k)[1]) == float(getattr(s, k)[1]), k
     assert float(g2[1]) == float(g[1])
@@ -161,7 +166,9 @@ def test_surface_curve_matches_features():
     s = jax.jit(lambda: solve_surface(L, mu, a))()
     assert pts.shape == (101, 2)
     # the curve re-integrated from the solved inflection point (what the figures use) is the same
-    at = np.asarray(jax.jit(lambda d: S.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance))
+    at = np.asarray(
+        jax.jit(lambda d: S.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance)
+    )
     np.testing.assert_allclose(at, pts, rtol=0, atol=1e-14)
     np.testing.assert_allclose(pts[0], [float(s.x_start), float(s.y_start)], atol=1e-9)
     np.testing.assert_allclose(pts[-1], [float(s.x_end), float(s.y_end)], atol=1e-9)
@@ -175,10 +182,16 @@ def test_surface_curve_matches_features():
     np.testing.assert_allclose(chord, eq3, atol=2e-3)
 
 
-@pytest.mark.parametrize("kw, match", [
-    (dict(solver="rk45"), "solver"), (dict(n_steps=1), "n_steps"), (dict(tol=0.0), "tol"),
-    (dict(fallback_solver="foo"), "fallback_solver"), (dict(arc_fraction=0.7), "arc_fraction"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(solver="rk45"), "solver"),
+        (dict(n_steps=1), "n_steps"),
+        (dict(tol=0.0), "tol"),
+        (dict(fallback_solver="foo"), "fallback_solver"),
+        (dict(arc_fraction=0.7), "arc_fraction"),
+    ],
+)
 def test_settings_validation(kw, match):
     with pytest.raises(ValueError, match=match):
         SolverSettings(**kw)
@@ -257,11 +270,14 @@ def test_ok_lane_with_non_finite_jacobian_says_so(poisoned_jacobian):
     f = jax.vmap(lambda L, m, a: solve_surface(L, m, a, st))
     primal = jax.device_get(jax.jit(f)(L, m, a))
     assert [S.STATUS_NAMES[int(c)] for c in primal.status] == ["ok", "ok"]  # nothing traced: no derivative asked
+
     def y_end(L):
         s = f(L, m, a)
         return s.y_end, s.status
 
-    status, grad = jax.jit(lambda L: (lambda y, pull, st: (st, pull(jnp.ones_like(y))[0]))(*jax.vjp(y_end, L, has_aux=True)))(L)
+    status, grad = jax.jit(
+        lambda L: (lambda y, pull, st: (st, pull(jnp.ones_like(y))[0]))(*jax.vjp(y_end, L, has_aux=True))
+    )(L)
     assert float(grad[0]) != 0.0 and float(grad[1]) == 0.0  # finite loss, the failed lane flagged
     assert [S.STATUS_NAMES[int(c)] for c in status] == ["ok", "derivative_non_finite"]
     x = jaxdrum.Inputs(friction=jnp.array([0.4, 0.6]), fill=jnp.array([0.4, 0.4])).as_arrays()

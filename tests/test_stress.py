@@ -23,16 +23,26 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from reference import reference_features
 
 import jaxdrum
 from jaxdrum import INPUT_FIELDS, STATUS_NAMES, Inputs, SolverSettings
-from reference import reference_features
 
 G = 9.81
 MU_TOP = 1.732  # 5.1e-5 below sqrt(3)
 LAMBDAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1e4)
-MU_FILL = ((0.0, 0.001), (0.0, 0.5), (0.4, 0.4), (1.0, 0.1), (1.5, 0.9), (MU_TOP, 0.999),
-           (0.8, 0.999), (MU_TOP, 0.001), (0.2, 0.7), (0.6, 0.25))
+MU_FILL = (
+    (0.0, 0.001),
+    (0.0, 0.5),
+    (0.4, 0.4),
+    (1.0, 0.1),
+    (1.5, 0.9),
+    (MU_TOP, 0.999),
+    (0.8, 0.999),
+    (MU_TOP, 0.001),
+    (0.2, 0.7),
+    (0.6, 0.25),
+)
 RADII = (1e-3, 1e-2, 0.1, 0.238, 1.0, 10.0)  # m
 ASPECTS = (0.1, 0.5, 2.0, 5.0, 20.0)  # L / R
 FRACTIONS = (0.001, 0.01, 0.1, 0.3, 0.6, 0.9, 0.99)  # of the critical speed sqrt(g / R)
@@ -48,7 +58,13 @@ def _lambda_coefficient(R):
     """K(R) with Lambda = K / (f eta), f = omega / omega_c: Eq. [4] with the bulk density, written
     out here independently of jaxdrum (Table I material)."""
     rho_b = float(TABLE1.particle_density) * float(TABLE1.solids_fraction)
-    P0 = rho_b * G * float(TABLE1.layer_depth) * float(TABLE1.particle_diameter) * math.cos(math.radians(float(TABLE1.repose_angle)))
+    P0 = (
+        rho_b
+        * G
+        * float(TABLE1.layer_depth)
+        * float(TABLE1.particle_diameter)
+        * math.cos(math.radians(float(TABLE1.repose_angle)))
+    )
     return 2 * P0**3 / (3 * math.sqrt(G / R) * rho_b**2 * G**2 * R**2)
 
 
@@ -114,8 +130,14 @@ def _physical_inputs() -> Inputs:
     col = lambda k: np.array([c[k] for c in CASES], float)  # noqa: E731
     R = col("R")
     fields = {f: np.full(N_GRID, float(getattr(TABLE1, f))) for f in INPUT_FIELDS}
-    fields.update(radius=R, length=col("L"), granular_viscosity=col("eta"), friction=col("mu"), fill=col("fill"),
-                  speed=col("frac") * np.sqrt(G / R))
+    fields.update(
+        radius=R,
+        length=col("L"),
+        granular_viscosity=col("eta"),
+        friction=col("mu"),
+        fill=col("fill"),
+        speed=col("frac") * np.sqrt(G / R),
+    )
     for changes in INVALID_LANES.values():  # appended lanes: Table I with one bad field
         for f in INPUT_FIELDS:
             fields[f] = np.append(fields[f], changes.get(f, float(getattr(TABLE1, f))))
@@ -230,7 +252,11 @@ def test_grid_spans_the_issue_ranges():
     np.testing.assert_allclose(lam, c["Lambda"], rtol=1e-12)
     assert lam.min() <= 1e-5 and lam.max() >= 1e4
     assert c["frac"].min() <= 0.001 and c["frac"].max() >= 0.99 and c["frac"].max() < 1
-    assert c["eta"].min() < 3e-5 and c["eta"].max() > 8 and ETA_RANGE[0] <= c["eta"].min() <= c["eta"].max() <= ETA_RANGE[1]
+    assert (
+        c["eta"].min() < 3e-5
+        and c["eta"].max() > 8
+        and ETA_RANGE[0] <= c["eta"].min() <= c["eta"].max() <= ETA_RANGE[1]
+    )
     assert c["fill"].min() == 0.001 and c["fill"].max() == 0.999
     assert c["mu"].min() == 0 and math.sqrt(3) - 1e-4 < c["mu"].max() < math.sqrt(3)
     assert c["R"].min() == 1e-3 and c["R"].max() == 10.0
@@ -282,7 +308,9 @@ def test_fill_residual(solved, refilled, i):
     the target, and it is below 1e-11 (measured: 2.5e-12 at L0.1-mu0-a0.001, the thinnest bed)."""
     az = solved["azimuthal"]
     # (bit-identical for fixed steps; the adaptive tier in another program moves the last bits)
-    assert abs(az["fill"][i] - refilled[i]) <= 1e-14, f"reported fill {az['fill'][i]!r}, returned curve's {refilled[i]!r}"
+    assert abs(az["fill"][i] - refilled[i]) <= 1e-14, (
+        f"reported fill {az['fill'][i]!r}, returned curve's {refilled[i]!r}"
+    )
     assert az["fill_residual"][i] == az["fill"][i] - CASES[i]["fill"]
     assert abs(az["fill_residual"][i]) < 1e-11, f"fill residual {az['fill_residual'][i]:.2e}"
 
@@ -324,8 +352,10 @@ def test_error_estimate_bounds_the_error(solved, reference):
         # floor 5e-11 R: below it the reference's own error and the solve noise of the thinnest
         # beds compete (measured: 3.8e-11 R against an estimate of 3.6e-11 R at L1-mu0-a0.001, tier 0)
         if err > max(az["solver_error"][i], 5e-11 * CASES[i]["R"]):
-            short.append(f"{IDS[i]} (tier {az['solver_tier'][i]}): error {err / CASES[i]['R']:.2e} R > estimate "
-                         f"{az['solver_error'][i] / CASES[i]['R']:.2e} R")
+            short.append(
+                f"{IDS[i]} (tier {az['solver_tier'][i]}): error {err / CASES[i]['R']:.2e} R > estimate "
+                f"{az['solver_error'][i] / CASES[i]['R']:.2e} R"
+            )
     tiers = np.bincount(az["solver_tier"][:N_GRID], minlength=3)
     print(f"\nstress grid lanes per tier {tiers.tolist()}; estimate below the error: {len(short)}")
     assert tiers[2] > 0 and not short, short
@@ -337,8 +367,10 @@ def test_worst_case_over_the_handled_grid(solved, reference, refilled):
     err = [max(abs(solved["azimuthal"][k][i] - reference[i][k]) / CASES[i]["R"] for k in FEATURES) for i in ok]
     fill_ok = [i for i, cid in enumerate(IDS) if "fill" not in KNOWN_HARD.get(cid, {})]
     res = [abs(refilled[i] - CASES[i]["fill"]) for i in fill_ok]  # measured on the returned curves
-    print(f"\nstress grid: {N_GRID} cases, {len(KNOWN_HARD)} known hard; over the rest: worst error vs reference "
-          f"{max(err):.2e} R ({IDS[ok[int(np.argmax(err))]]}), worst fill residual {max(res):.2e}")
+    print(
+        f"\nstress grid: {N_GRID} cases, {len(KNOWN_HARD)} known hard; over the rest: worst error vs reference "
+        f"{max(err):.2e} R ({IDS[ok[int(np.argmax(err))]]}), worst fill residual {max(res):.2e}"
+    )
     assert max(err) < 1e-8 and max(res) < 1e-11
 
 
@@ -396,8 +428,10 @@ def test_one_nonconverging_lane_leaves_the_others_bit_identical(inputs, solved, 
     x, bad = benign
     hard = [i for i in bad if i < N_GRID and STATUS_NAMES[int(solved["status"][i])] != "ok"]
     if not hard:
-        pytest.skip("the solver converges on every grid case: no non-converging lane to insert (a lane that does not "
-                    "converge is checked by test_solver_internals::test_failed_lane_has_zero_tangent_not_nan)")
+        pytest.skip(
+            "the solver converges on every grid case: no non-converging lane to insert (a lane that does not "
+            "converge is checked by test_solver_internals::test_failed_lane_has_zero_tangent_not_nan)"
+        )
     lane = _lane_of(GOOD_LANE)
     src = Inputs(**{f: np.asarray(getattr(inputs, f))[hard[0]] for f in INPUT_FIELDS})
     out = jax.device_get(fwd_fn(_replace_lanes(x, [lane], src)))
@@ -425,10 +459,12 @@ def test_bad_lanes_leave_good_lanes_and_their_gradients_unchanged(solved, benign
 @pytest.mark.slow
 def test_reverse_mode_through_a_batch_with_bad_lanes():
     """jax.grad of a masked batch loss: the bad lanes' NaNs do not reach the good lanes' gradients."""
+
     def loss(fill, mu):
         x = Inputs(fill=fill, friction=mu)
         s = jax.vmap(lambda xi: jaxdrum.azimuthal(xi))(
-            jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), fill.shape), x))
+            jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), fill.shape), x)
+        )
         return jnp.sum(jnp.where(s.status == 0, s.y_end, 0.0))
 
     grad = jax.jit(jax.grad(loss, argnums=(0, 1)))

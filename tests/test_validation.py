@@ -34,6 +34,7 @@ SQRT3 = repr(math.sqrt(3.0))
 @pytest.fixture
 def no_compile(monkeypatch):
     """Fail loudly if anything reaches the compiled simulator; check that nothing was traced."""
+
     def refuse(*args, **kwargs):
         raise AssertionError("compiled_simulator reached: validation did not stop the run")
 
@@ -71,7 +72,11 @@ def _one_line(err: str) -> str:
 
 # (id, scene, substrings the message must contain)
 INVALID_SCENES = [
-    ("mu_sqrt3", f"[material]\nfriction = {SQRT3}\n", ["material.friction = " + SQRT3, "[0, sqrt(3)", "three real roots"]),
+    (
+        "mu_sqrt3",
+        f"[material]\nfriction = {SQRT3}\n",
+        ["material.friction = " + SQRT3, "[0, sqrt(3)", "three real roots"],
+    ),
     ("mu_2", "[material]\nfriction = 2.0\n", ["material.friction = 2.0", "valid range is [0, sqrt(3) = 1.7320508)"]),
     ("mu_negative", "[material]\nfriction = -0.1\n", ["material.friction = -0.1", "[0, sqrt(3)"]),
     ("fill_zero", "[operation]\nfill = 0\n", ["operation.fill = 0", "valid range is (0, 1)"]),
@@ -81,75 +86,223 @@ INVALID_SCENES = [
     ("radius_zero", "[drum]\nradius = 0.0\n", ["drum.radius = 0.0 m", "must be > 0", "(0, inf) m"]),
     ("radius_negative", "[drum]\nradius = -0.238\n", ["drum.radius = -0.238 m", "must be > 0"]),
     ("length_zero", "[drum]\nlength = 0\n", ["drum.length = 0 m", "must be > 0"]),
-    ("viscosity_zero", "[material]\ngranular_viscosity = 0.0\n", ["material.granular_viscosity = 0.0 Pa s", "must be > 0", "(0, inf) Pa s"]),
-    ("viscosity_negative", "[material]\ngranular_viscosity = -0.006\n", ["material.granular_viscosity = -0.006 Pa s", "must be > 0"]),
+    (
+        "viscosity_zero",
+        "[material]\ngranular_viscosity = 0.0\n",
+        ["material.granular_viscosity = 0.0 Pa s", "must be > 0", "(0, inf) Pa s"],
+    ),
+    (
+        "viscosity_negative",
+        "[material]\ngranular_viscosity = -0.006\n",
+        ["material.granular_viscosity = -0.006 Pa s", "must be > 0"],
+    ),
     ("density_zero", "[material]\nparticle_density = 0\n", ["material.particle_density = 0 kg/m^3", "must be > 0"]),
-    ("density_negative", "[material]\nparticle_density = -2500.0\n", ["material.particle_density = -2500.0 kg/m^3", "must be > 0"]),
+    (
+        "density_negative",
+        "[material]\nparticle_density = -2500.0\n",
+        ["material.particle_density = -2500.0 kg/m^3", "must be > 0"],
+    ),
     ("diameter_zero", "[material]\nparticle_diameter = 0.0\n", ["material.particle_diameter = 0.0 m", "must be > 0"]),
-    ("layer_depth_negative", "[material]\nlayer_depth = -1.3\n", ["material.layer_depth = -1.3 particle diameters", "must be > 0"]),
-    ("solids_fraction_zero", "[material]\nsolids_fraction = 0.0\n", ["material.solids_fraction = 0.0", "valid range is (0, 1]"]),
-    ("solids_fraction_above", "[material]\nsolids_fraction = 1.2\n", ["material.solids_fraction = 1.2", "valid range is (0, 1]"]),
-    ("repose_angle_90", "[material]\nrepose_angle = 90.0\n", ["material.repose_angle = 90.0 degrees", "[0, 90) degrees"]),
+    (
+        "layer_depth_negative",
+        "[material]\nlayer_depth = -1.3\n",
+        ["material.layer_depth = -1.3 particle diameters", "must be > 0"],
+    ),
+    (
+        "solids_fraction_zero",
+        "[material]\nsolids_fraction = 0.0\n",
+        ["material.solids_fraction = 0.0", "valid range is (0, 1]"],
+    ),
+    (
+        "solids_fraction_above",
+        "[material]\nsolids_fraction = 1.2\n",
+        ["material.solids_fraction = 1.2", "valid range is (0, 1]"],
+    ),
+    (
+        "repose_angle_90",
+        "[material]\nrepose_angle = 90.0\n",
+        ["material.repose_angle = 90.0 degrees", "[0, 90) degrees"],
+    ),
     ("gravity_zero", "[environment]\ngravity = 0.0\n", ["environment.gravity = 0.0 m/s^2", "must be > 0"]),
-    ("speed_at_critical", f"[operation]\nspeed = {WC!r}\n", [f"operation.speed = {WC!r} rad/s", "at or above the critical speed", "centrifuges", "valid range is (0, 6.42016) rad/s"]),
-    ("speed_above_critical", "[operation]\nspeed = 10.0\n", ["operation.speed = 10.0 rad/s", "critical speed sqrt(g/R) = 6.42016 rad/s"]),
+    (
+        "speed_at_critical",
+        f"[operation]\nspeed = {WC!r}\n",
+        [
+            f"operation.speed = {WC!r} rad/s",
+            "at or above the critical speed",
+            "centrifuges",
+            "valid range is (0, 6.42016) rad/s",
+        ],
+    ),
+    (
+        "speed_above_critical",
+        "[operation]\nspeed = 10.0\n",
+        ["operation.speed = 10.0 rad/s", "critical speed sqrt(g/R) = 6.42016 rad/s"],
+    ),
     ("speed_zero", "[operation]\nspeed = 0.0\n", ["operation.speed = 0.0 rad/s", "must be > 0"]),
-    ("fraction_one", "[operation]\ncritical_speed_fraction = 1.0\n", ["operation.critical_speed_fraction = 1.0", "valid range is (0, 1)", "centrifuges"]),
-    ("fraction_above", "[operation]\ncritical_speed_fraction = 1.3\n", ["operation.critical_speed_fraction = 1.3", "(0, 1)"]),
-    ("fraction_zero", "[operation]\ncritical_speed_fraction = 0\n", ["operation.critical_speed_fraction = 0", "(0, 1)"]),
-    ("speed_and_fraction", "[operation]\nspeed = 2.0\ncritical_speed_fraction = 0.5\n",
-     ["exactly one of speed (rad/s) and critical_speed_fraction", "speed = 2.0", "critical_speed_fraction = 0.5"]),
-    ("speed_and_swept_fraction", '[operation]\nspeed = 2.0\n[sweep]\n"operation.critical_speed_fraction" = [0.2, 0.4]\n',
-     ["exactly one of speed", "operation.critical_speed_fraction swept"]),
+    (
+        "fraction_one",
+        "[operation]\ncritical_speed_fraction = 1.0\n",
+        ["operation.critical_speed_fraction = 1.0", "valid range is (0, 1)", "centrifuges"],
+    ),
+    (
+        "fraction_above",
+        "[operation]\ncritical_speed_fraction = 1.3\n",
+        ["operation.critical_speed_fraction = 1.3", "(0, 1)"],
+    ),
+    (
+        "fraction_zero",
+        "[operation]\ncritical_speed_fraction = 0\n",
+        ["operation.critical_speed_fraction = 0", "(0, 1)"],
+    ),
+    (
+        "speed_and_fraction",
+        "[operation]\nspeed = 2.0\ncritical_speed_fraction = 0.5\n",
+        ["exactly one of speed (rad/s) and critical_speed_fraction", "speed = 2.0", "critical_speed_fraction = 0.5"],
+    ),
+    (
+        "speed_and_swept_fraction",
+        '[operation]\nspeed = 2.0\n[sweep]\n"operation.critical_speed_fraction" = [0.2, 0.4]\n',
+        ["exactly one of speed", "operation.critical_speed_fraction swept"],
+    ),
     ("both_swept", '[sweep]\n"operation.speed" = [1.0]\n"operation.critical_speed_fraction" = [0.2]\n', ["not both"]),
     ("nan", "[operation]\nfill = nan\n", ["operation.fill = nan", "must be a finite number", "(0, 1)"]),
     ("inf", "[drum]\nradius = inf\n", ["drum.radius = inf m", "must be a finite number"]),
     # unknown or misspelt tables and keys: the closest valid name
-    ("table_misspelt", "[operaton]\nfill = 0.3\n", ["[operaton]: unknown table", "did you mean 'operation'?", "valid tables: drum, material"]),
+    (
+        "table_misspelt",
+        "[operaton]\nfill = 0.3\n",
+        ["[operaton]: unknown table", "did you mean 'operation'?", "valid tables: drum, material"],
+    ),
     ("table_unknown", "[physics]\ng = 9.81\n", ["[physics]: unknown table", "valid tables"]),
-    ("key_misspelt", "[operation]\nfil = 0.3\n", ["operation.fil: unknown key", "did you mean 'fill'?", "valid keys of [operation]"]),
-    ("key_misspelt_2", "[material]\nparticle_densty = 2500\n", ["material.particle_densty: unknown key", "did you mean 'particle_density'?"]),
+    (
+        "key_misspelt",
+        "[operation]\nfil = 0.3\n",
+        ["operation.fil: unknown key", "did you mean 'fill'?", "valid keys of [operation]"],
+    ),
+    (
+        "key_misspelt_2",
+        "[material]\nparticle_densty = 2500\n",
+        ["material.particle_densty: unknown key", "did you mean 'particle_density'?"],
+    ),
     ("key_alias", "[material]\nmu = 0.4\n", ["material.mu: unknown key", "did you mean 'friction'?"]),
     ("key_partial", "[material]\nviscosity = 0.006\n", ["did you mean 'granular_viscosity'?"]),
     ("key_wrong_table", "[drum]\nfill = 0.3\n", ["drum.fill: unknown key", "fill belongs in [operation]"]),
     ("key_top_level", "fill = 0.3\n", ["fill = 0.3", "not at the top level", "put it in [operation]"]),
     ("simulate_key", '[simulate]\nefects = ["axial"]\n', ["simulate.efects: unknown key", "did you mean 'effects'?"]),
     ("simulate_effect", '[simulate]\neffects = ["axail"]\n', ["unknown effect 'axail'", "did you mean 'axial'?"]),
-    ("simulate_accuracy", '[simulate]\naccuracy = "hihg"\n', ["simulate.accuracy = 'hihg'", "fast, default, high", "did you mean 'high'?"]),
-    ("simulate_sensitivity", '[simulate]\nsensitivities = ["eat"]\n', ["simulate.sensitivities", "unknown input 'eat'", "did you mean"]),
-    ("sweep_key", '[sweep]\n"operation.fil" = [0.2, 0.3]\n', ["sweep.\"operation.fil\": not a sweepable key", "did you mean 'operation.fill'?"]),
-    ("sweep_short_key", "[sweep]\nfill = [0.2, 0.3]\n", ["sweep.\"fill\": not a sweepable key", "did you mean 'operation.fill'?"]),
+    (
+        "simulate_accuracy",
+        '[simulate]\naccuracy = "hihg"\n',
+        ["simulate.accuracy = 'hihg'", "fast, default, high", "did you mean 'high'?"],
+    ),
+    (
+        "simulate_sensitivity",
+        '[simulate]\nsensitivities = ["eat"]\n',
+        ["simulate.sensitivities", "unknown input 'eat'", "did you mean"],
+    ),
+    (
+        "sweep_key",
+        '[sweep]\n"operation.fil" = [0.2, 0.3]\n',
+        ['sweep."operation.fil": not a sweepable key', "did you mean 'operation.fill'?"],
+    ),
+    (
+        "sweep_short_key",
+        "[sweep]\nfill = [0.2, 0.3]\n",
+        ['sweep."fill": not a sweepable key', "did you mean 'operation.fill'?"],
+    ),
     # wrong types
-    ("string_for_number", '[operation]\nfill = "0.3"\n', ["operation.fill = '0.3'", "must be a number, got a string", "without quotes"]),
+    (
+        "string_for_number",
+        '[operation]\nfill = "0.3"\n',
+        ["operation.fill = '0.3'", "must be a number, got a string", "without quotes"],
+    ),
     ("word_for_number", '[drum]\nradius = "big"\n', ["drum.radius = 'big'", "must be a number, got a string"]),
     ("list_for_scalar", "[operation]\nfill = [0.2, 0.3]\n", ["operation.fill = [0.2, 0.3]", "got a list", "[sweep]"]),
     ("table_for_number", "[drum.radius]\nvalue = 0.2\n", ["drum.radius", "must be a number, got a table"]),
     ("bool_for_number", "[operation]\nfill = true\n", ["operation.fill = True", "got a boolean"]),
     ("date_for_number", "[drum]\nradius = 2024-01-01\n", ["drum.radius", "must be a number, got date"]),
     ("scalar_for_table", "drum = 0.238\n", ["drum = 0.238", "must be a table [drum]"]),
-    ("sweep_not_list", '[sweep]\n"operation.fill" = 0.3\n', ["sweep.\"operation.fill\" = 0.3", "non-empty list of numbers"]),
+    (
+        "sweep_not_list",
+        '[sweep]\n"operation.fill" = 0.3\n',
+        ['sweep."operation.fill" = 0.3', "non-empty list of numbers"],
+    ),
     ("sweep_empty", '[sweep]\n"operation.fill" = []\n', ["non-empty list"]),
-    ("sweep_string", '[sweep]\n"operation.fill" = [0.2, "0.3"]\n', ["sweep.\"operation.fill\"[1] = '0.3'", "must be a number"]),
-    ("sweep_mode", '[sweep]\nmode = "product"\n"operation.fill" = [0.2]\n', ["sweep.mode = 'product'", '"grid" or "zip"']),
+    (
+        "sweep_string",
+        '[sweep]\n"operation.fill" = [0.2, "0.3"]\n',
+        ["sweep.\"operation.fill\"[1] = '0.3'", "must be a number"],
+    ),
+    (
+        "sweep_mode",
+        '[sweep]\nmode = "product"\n"operation.fill" = [0.2]\n',
+        ["sweep.mode = 'product'", '"grid" or "zip"'],
+    ),
     ("n_steps_type", '[simulate]\nn_steps = "many"\n', ["simulate.n_steps = 'many'", "integer in [2, 100000]"]),
     ("n_steps_one", "[simulate]\nn_steps = 1\n", ["simulate.n_steps = 1", "integer in [2, 100000]"]),
     ("n_steps_float", "[simulate]\nn_steps = 48.0\n", ["simulate.n_steps = 48.0", "integer"]),
-    ("accuracy_list", '[simulate]\naccuracy = ["high"]\n', ["simulate.accuracy = ['high']", "must be one of fast, default, high"]),
-    ("axial_points_unused", '[simulate]\neffects = ["azimuthal", "axial"]\naxial_points = 51\n',
-     ["simulate.axial_points = 51", "only the chou_lee effect uses it"]),
-    ("settings_unknown", "[simulate.settings]\ntoll = 1e-6\n", ["simulate.settings.toll: unknown key", "did you mean 'tol'?"]),
+    (
+        "accuracy_list",
+        '[simulate]\naccuracy = ["high"]\n',
+        ["simulate.accuracy = ['high']", "must be one of fast, default, high"],
+    ),
+    (
+        "axial_points_unused",
+        '[simulate]\neffects = ["azimuthal", "axial"]\naxial_points = 51\n',
+        ["simulate.axial_points = 51", "only the chou_lee effect uses it"],
+    ),
+    (
+        "settings_unknown",
+        "[simulate.settings]\ntoll = 1e-6\n",
+        ["simulate.settings.toll: unknown key", "did you mean 'tol'?"],
+    ),
     ("settings_range", "[simulate.settings]\ntol = 2.0\n", ["simulate.settings: tol = 2.0 must be in (0, 1)"]),
     ("settings_bool", "[simulate.settings]\nfallback = 1\n", ["simulate.settings.fallback = 1", "true or false"]),
-    ("rtol_with_fixed_steps", "[simulate]\nn_steps = 48\nrtol = 1e-8\n", ["simulate.rtol = 1e-08", "adaptive steps only"]),
+    (
+        "rtol_with_fixed_steps",
+        "[simulate]\nn_steps = 48\nrtol = 1e-8\n",
+        ["simulate.rtol = 1e-08", "adaptive steps only"],
+    ),
     # values in sweeps, and cases of a sweep
-    ("sweep_value_range", '[sweep]\n"operation.fill" = [0.3, 1.2]\n', ["sweep.\"operation.fill\"[1] = 1.2", "valid range is (0, 1)"]),
-    ("sweep_fraction_range", '[sweep]\n"operation.critical_speed_fraction" = [0.5, 1.0]\n', ["sweep.\"operation.critical_speed_fraction\"[1] = 1.0", "(0, 1)"]),
-    ("sweep_case_above_critical", '[operation]\nspeed = 5.0\n[sweep]\n"drum.radius" = [0.1, 0.2, 0.5]\n',
-     ["sweep case 2 (drum.radius = 0.5)", "operation.speed = 5.0 rad/s", "at or above the critical speed sqrt(g/R) = 4.42945 rad/s"]),
-    ("sweep_and_base", '[operation]\nfill = 0.3\n[sweep]\n"operation.fill" = [0.2, 0.4]\n', ["operation.fill = 0.3 is also swept"]),
-    ("zip_lengths", '[sweep]\nmode = "zip"\n"operation.fill" = [0.2, 0.4]\n"material.friction" = [0.4]\n', ["equal length", "operation.fill: 2"]),
-    ("sweep_too_big", '[sweep]\n' + "".join(f'"{k}" = [{", ".join(["0.3"] * 40)}]\n' for k in (
-        "operation.fill", "material.friction", "drum.radius", "drum.length", "material.solids_fraction")), ["cases", "more than the limit"]),
+    (
+        "sweep_value_range",
+        '[sweep]\n"operation.fill" = [0.3, 1.2]\n',
+        ['sweep."operation.fill"[1] = 1.2', "valid range is (0, 1)"],
+    ),
+    (
+        "sweep_fraction_range",
+        '[sweep]\n"operation.critical_speed_fraction" = [0.5, 1.0]\n',
+        ['sweep."operation.critical_speed_fraction"[1] = 1.0', "(0, 1)"],
+    ),
+    (
+        "sweep_case_above_critical",
+        '[operation]\nspeed = 5.0\n[sweep]\n"drum.radius" = [0.1, 0.2, 0.5]\n',
+        [
+            "sweep case 2 (drum.radius = 0.5)",
+            "operation.speed = 5.0 rad/s",
+            "at or above the critical speed sqrt(g/R) = 4.42945 rad/s",
+        ],
+    ),
+    (
+        "sweep_and_base",
+        '[operation]\nfill = 0.3\n[sweep]\n"operation.fill" = [0.2, 0.4]\n',
+        ["operation.fill = 0.3 is also swept"],
+    ),
+    (
+        "zip_lengths",
+        '[sweep]\nmode = "zip"\n"operation.fill" = [0.2, 0.4]\n"material.friction" = [0.4]\n',
+        ["equal length", "operation.fill: 2"],
+    ),
+    (
+        "sweep_too_big",
+        "[sweep]\n"
+        + "".join(
+            f'"{k}" = [{", ".join(["0.3"] * 40)}]\n'
+            for k in ("operation.fill", "material.friction", "drum.radius", "drum.length", "material.solids_fraction")
+        ),
+        ["cases", "more than the limit"],
+    ),
 ]
 
 
@@ -237,7 +390,10 @@ def test_api_names_the_case_of_an_array():
     [
         (Inputs(fill="0.3"), "fill = '0.3': must be a number, got a string (write the number without quotes)"),
         (Inputs(fill=True), "fill = True: must be a number, got a boolean"),
-        (Inputs(fill=[0.2, "a"]), "fill = [0.2, 'a']: must be a number or a 1-D array of numbers, got an array of strings"),
+        (
+            Inputs(fill=[0.2, "a"]),
+            "fill = [0.2, 'a']: must be a number or a 1-D array of numbers, got an array of strings",
+        ),
         (Inputs(fill=np.zeros((2, 2))), "fill: must be a number or a 1-D array of cases, got an array of shape (2, 2)"),
         (Inputs(fill=None), "fill = None: must be a number, got nothing"),
         (Inputs(fill=np.array([])), "fill: an empty array, no cases"),
@@ -273,7 +429,17 @@ def test_traceable_mask_agrees_with_validation():
     for f in jaxdrum.INPUT_FIELDS:  # a random fifth of the cases get a probe value at or across a bound
         r = RANGES[f]
         hi = r.hi if math.isfinite(r.hi) else 1e3
-        probes = [r.lo - 1.0, r.lo, r.lo + 1e-9, 0.5 * (r.lo + min(hi, r.lo + 1.0)), hi - 1e-9, hi, hi + 1.0, np.nan, np.inf]
+        probes = [
+            r.lo - 1.0,
+            r.lo,
+            r.lo + 1e-9,
+            0.5 * (r.lo + min(hi, r.lo + 1.0)),
+            hi - 1e-9,
+            hi,
+            hi + 1.0,
+            np.nan,
+            np.inf,
+        ]
         rows = rng.random(n) < 0.2
         fields[f][rows] = rng.choice(probes, rows.sum())
     x = Inputs(**fields)
@@ -289,10 +455,13 @@ def test_traceable_mask_agrees_with_validation():
 
 
 def test_valid_scenes_are_accepted():
-    scene = jaxdrum.parse_scene({
-        "drum": {"radius": 1, "length": 2.0}, "material": {"friction": 1.732},
-        "operation": {"fill": 0.999, "critical_speed_fraction": 0.99},
-    })
+    scene = jaxdrum.parse_scene(
+        {
+            "drum": {"radius": 1, "length": 2.0},
+            "material": {"friction": 1.732},
+            "operation": {"fill": 0.999, "critical_speed_fraction": 0.99},
+        }
+    )
     assert scene.inputs().radius.tolist() == [1.0]
     nested = jaxdrum.parse_scene({"sweep": {"operation": {"fill": [0.2, 0.4]}, "drum": {"radius": [0.1, 1.0]}}})
     assert nested.n_cases == 4 and list(nested.sweep) == ["operation.fill", "drum.radius"]
@@ -305,13 +474,24 @@ def _fake_results(scene=None, n=1):
     scene = scene or jaxdrum.parse_scene({})
     x = scene.inputs()
     lam, fr = np.asarray(jaxdrum.Lambda(x)), np.asarray(jaxdrum.froude(x))
-    outputs = {"Lambda": lam, "omega": np.asarray(x.speed), "froude": fr,
-               "azimuthal.y_mid": np.full(n, -0.019), "azimuthal.y_end": np.full(n, 0.167),
-               "azimuthal.x_start": np.full(n, -0.2), "azimuthal.y_start": np.full(n, -0.13),
-               "azimuthal.fill": np.asarray(x.fill)}
-    return jaxdrum.Results(scene=scene, outputs=outputs, varying=scene.swept_values(),
-                           status=np.array(["ok"] * n, dtype=object), regime=jaxdrum.regime(fr),
-                           warnings=validity_warnings(x))
+    outputs = {
+        "Lambda": lam,
+        "omega": np.asarray(x.speed),
+        "froude": fr,
+        "azimuthal.y_mid": np.full(n, -0.019),
+        "azimuthal.y_end": np.full(n, 0.167),
+        "azimuthal.x_start": np.full(n, -0.2),
+        "azimuthal.y_start": np.full(n, -0.13),
+        "azimuthal.fill": np.asarray(x.fill),
+    }
+    return jaxdrum.Results(
+        scene=scene,
+        outputs=outputs,
+        varying=scene.swept_values(),
+        status=np.array(["ok"] * n, dtype=object),
+        regime=jaxdrum.regime(fr),
+        warnings=validity_warnings(x),
+    )
 
 
 def _figures_fail(results):
@@ -330,6 +510,7 @@ def test_failed_write_keeps_previous_results(tmp_path, monkeypatch):
     out = tmp_path / "out"
     jaxdrum.write_results(_fake_results(), out, figures=False)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
+
     def disk_full(*args):
         raise OSError("disk full")
 
@@ -367,37 +548,71 @@ def test_validity_warnings_criteria():
         granular_viscosity=np.array([0.006, 0.006, 0.006, 0.006, 1.0, 0.006]),
     )
     assert validity_warnings(cases) == [
-        ("slumping",), ("cataracting",), ("thin_bed",), ("full_bed",), ("steep_surface",), ("centrifuging",)]
+        ("slumping",),
+        ("cataracting",),
+        ("thin_bed",),
+        ("full_bed",),
+        ("steep_surface",),
+        ("centrifuging",),
+    ]
     # a 6 cm drum of 3 mm particles: 20 particle diameters across, and a flowing layer
     # (1.3 d = 3.9 mm) thicker than a tenth of the bed
     small = Inputs(radius=0.03, speed=0.6 * math.sqrt(9.81 / 0.03))
     assert validity_warnings(small) == [("thin_bed", "coarse_particles")]
     assert validity_warnings(small.replace(particle_diameter=0.0005)) == [()]
-    assert set(WARNINGS) == {"slumping", "cataracting", "centrifuging", "thin_bed", "full_bed", "steep_surface", "coarse_particles"}
+    assert set(WARNINGS) == {
+        "slumping",
+        "cataracting",
+        "centrifuging",
+        "thin_bed",
+        "full_bed",
+        "steep_surface",
+        "coarse_particles",
+    }
 
 
 def test_regime_and_warnings_reach_the_results(tmp_path):
-    scene = jaxdrum.parse_scene({"sweep": {"operation.critical_speed_fraction": [0.005, 0.4, 0.85],
-                                           "operation.fill": [0.001, 0.4]}})
+    scene = jaxdrum.parse_scene(
+        {"sweep": {"operation.critical_speed_fraction": [0.005, 0.4, 0.85], "operation.fill": [0.001, 0.4]}}
+    )
     out = tmp_path / "out"
     jaxdrum.write_results(_fake_results(scene, n=6), out, figures=False)
     res = json.loads((out / "results.json").read_text())
     assert res["regime"] == ["slumping", "slumping", "cascading", "cascading", "cataracting", "cataracting"]
-    assert res["warnings"] == [["slumping", "thin_bed"], ["slumping"], ["thin_bed"], [], ["cataracting", "thin_bed"], ["cataracting"]]
+    assert res["warnings"] == [
+        ["slumping", "thin_bed"],
+        ["slumping"],
+        ["thin_bed"],
+        [],
+        ["cataracting", "thin_bed"],
+        ["cataracting"],
+    ]
     assert set(res["warning_text"]) == {"slumping", "thin_bed", "cataracting"}
     assert res["warning_text"]["cataracting"] == WARNINGS["cataracting"]
     rows = list(csv.DictReader(open(out / "results.csv")))
-    assert [r["warnings"] for r in rows] == ["slumping;thin_bed", "slumping", "thin_bed", "", "cataracting;thin_bed", "cataracting"]
+    assert [r["warnings"] for r in rows] == [
+        "slumping;thin_bed",
+        "slumping",
+        "thin_bed",
+        "",
+        "cataracting;thin_bed",
+        "cataracting",
+    ]
     assert [r["regime"] for r in rows] == res["regime"]
 
 
 def test_run_scene_attaches_regime_and_warnings(monkeypatch):
     """run_scene's own plumbing (with the compiled batch replaced by a stand-in)."""
+
     def fake_batched(fn, inputs, chunk_size, progress):
         n = np.asarray(inputs.fill).shape[0]
-        return {"Lambda": np.asarray(jaxdrum.Lambda(inputs)), "omega": np.asarray(inputs.speed),
-                "froude": np.asarray(jaxdrum.froude(inputs)), "status": np.zeros(n, int),
-                "azimuthal": {"y_end": np.zeros(n)}}
+        return {
+            "Lambda": np.asarray(jaxdrum.Lambda(inputs)),
+            "omega": np.asarray(inputs.speed),
+            "froude": np.asarray(jaxdrum.froude(inputs)),
+            "status": np.zeros(n, int),
+            "azimuthal": {"y_end": np.zeros(n)},
+        }
 
     monkeypatch.setattr(jaxdrum._run, "compiled_simulator", lambda *a: None)
     monkeypatch.setattr(jaxdrum._run, "run_batched", fake_batched)

@@ -33,8 +33,11 @@ def surfaces(name: str) -> None:
     prov["extraction"] = extract_surfaces(case / "dump.drum.gz", load_scene(HERE / f"{name}.toml"), case)
     prov_path.write_text(json.dumps(prov, indent=2))
     ex = prov["extraction"]
-    print(f"make_dem: {name}: y_mid = {ex['y_mid_m']:.5f} m, y_end = {ex['y_end_m']:.5f} m, "
-          f"angle = {ex['repose_angle_deg']:.2f} deg, fill = {ex['fill']:.4f}", flush=True)
+    print(
+        f"make_dem: {name}: y_mid = {ex['y_mid_m']:.5f} m, y_end = {ex['y_end_m']:.5f} m, "
+        f"angle = {ex['repose_angle_deg']:.2f} deg, fill = {ex['fill']:.4f}",
+        flush=True,
+    )
 
 
 def main(args: list[str]) -> int:
