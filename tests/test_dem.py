@@ -227,12 +227,14 @@ def test_dem_extracts_surfaces_then_surface_and_fit_chain(dem_out, tmp_path):
         path.read_text()
         + f"""
 [fit]
-parameters = ["granular_viscosity"]
+parameters = ["granular_viscosity", "friction"]
 
 [[experiment]]
 name = "dem"
 critical_speed_fraction = 0.5
+fill = {prov["extraction"]["fill"]!r}
 profile = "{out / "axial_profile.csv"}"
+azimuthal_profile = "{out / "azimuthal_profile.csv"}"
 """
     )
     fit_dir = tmp_path / "fit"
@@ -240,7 +242,10 @@ profile = "{out / "axial_profile.csv"}"
     fit = json.loads((fit_dir / "fit.json").read_text())
     rows = [ln for ln in (out / "axial_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")][1:]
     (exp,) = fit["experiments"]
-    assert exp["n_points"] == len(rows) >= 2  # the profile was read as the extraction wrote it
+    assert exp["n_points"] == len(rows) >= 2  # the profiles were read as the extraction wrote them
+    az_rows = [ln for ln in (out / "azimuthal_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")][1:]
+    assert exp["n_azimuthal_points"] == len(az_rows) >= 5
+    assert math.isfinite(exp["rms_residual_by_profile"]["azimuthal"]["particle_diameters"])
     assert fit["parameters"]["granular_viscosity"]["value"] > 0  # the fitted value is judged in the dataset notebook
 
 
