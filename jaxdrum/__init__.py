@@ -36,8 +36,6 @@ from ._slope import slope_from_rhs, surface_slope
 from ._sobol import (
     SobolOptions,
     SobolResult,
-    ishigami_indices,
-    ishigami_model,
     load_sensitivity_scene,
     plot_sobol,
     scene_model,
@@ -124,8 +122,6 @@ __all__ = [
     "write_results",
     "SobolOptions",
     "SobolResult",
-    "ishigami_indices",
-    "ishigami_model",
     "load_sensitivity_scene",
     "plot_sobol",
     "scene_model",

@@ -20,7 +20,7 @@ SENSITIVITY_OUTPUTS = ("y_mid", "y_end", "V_disp", "alpha_z")
 
 #: Number of times each stage was traced (not run) in this process. Tests use it to prove that
 #: the effects a scene does not ask for are never traced, hence never compiled or run.
-TRACE_COUNTS: collections.Counter = collections.Counter()
+_TRACE_COUNTS: collections.Counter = collections.Counter()
 
 
 def normalise_effects(effects: Iterable[str]) -> tuple[str, ...]:
@@ -40,7 +40,7 @@ def normalise_effects(effects: Iterable[str]) -> tuple[str, ...]:
 
 def azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings()) -> AzimuthalSurface:
     """The cross-sectional free surface of ``inputs`` in metres (origin on the drum axis)."""
-    TRACE_COUNTS["azimuthal"] += 1
+    _TRACE_COUNTS["azimuthal"] += 1
     # out-of-range physical inputs (R <= 0, speed at or above critical, ...): NaN Lambda, so the
     # lane reports status invalid_input with NaN features instead of a plausible wrong answer
     lam = jnp.where(inputs_in_range(inputs), Lambda(inputs), jnp.nan)
@@ -48,7 +48,7 @@ def azimuthal(inputs: Inputs, settings: SolverSettings = SolverSettings()) -> Az
 
 
 def _axial_group(inputs: Inputs, surf: AzimuthalSurface) -> dict:
-    TRACE_COUNTS["axial"] += 1
+    _TRACE_COUNTS["axial"] += 1
     return {
         "V_disp": V_disp(surf.y_mid, surf.y_end, inputs.radius, inputs.length),
         "y_center": surf.y_mid + inputs.radius,
@@ -56,7 +56,7 @@ def _axial_group(inputs: Inputs, surf: AzimuthalSurface) -> dict:
 
 
 def _chou_lee_group(inputs: Inputs, surf: AzimuthalSurface, n_z: int) -> dict:
-    TRACE_COUNTS["chou_lee"] += 1
+    _TRACE_COUNTS["chou_lee"] += 1
     z = jnp.linspace(0.0, 1.0, n_z) * inputs.length
     y = axial_profile(z, surf.y_mid, surf.y_end, inputs.radius, inputs.length)
     y_c, alpha_z = fit_chou_lee(z, y, inputs.length)
@@ -156,7 +156,7 @@ def simulate(
 
 
 def _sensitivities(inputs, effects, names, settings, n_z) -> dict:
-    TRACE_COUNTS["sensitivities"] += 1
+    _TRACE_COUNTS["sensitivities"] += 1
     fields = [canonical_input(n) for n in names]
     outputs = sensitivity_outputs(effects)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxdrum
-from jaxdrum._model import TRACE_COUNTS
+from jaxdrum._model import _TRACE_COUNTS
 
 R_TABLE1 = 0.238
 
@@ -155,10 +155,10 @@ def test_large_lambda_is_flat_chord():
 
 
 def test_only_requested_effects_are_traced(table1):
-    before = dict(TRACE_COUNTS)
+    before = dict(_TRACE_COUNTS)
     fn = jaxdrum.compiled_simulator(effects=("azimuthal",), batched=False, n_z=17)
     out = fn(table1)
-    after = dict(TRACE_COUNTS)
+    after = dict(_TRACE_COUNTS)
     assert after.get("azimuthal", 0) == before.get("azimuthal", 0) + 1
     for stage in ("axial", "chou_lee", "sensitivities"):
         assert after.get(stage, 0) == before.get(stage, 0), f"{stage} was traced for an azimuthal-only scene"
@@ -171,8 +171,8 @@ def test_single_trace_for_new_values(table1):
     fn = jaxdrum.compiled_simulator(effects=("azimuthal",), batched=True, n_z=19)
     batch = jax.tree_util.tree_map(lambda v: jnp.full((4,), v), table1)
     fn(batch)
-    n = TRACE_COUNTS["azimuthal"]
+    n = _TRACE_COUNTS["azimuthal"]
     fn(batch.replace(fill=jnp.linspace(0.2, 0.6, 4), granular_viscosity=jnp.linspace(0.003, 0.01, 4)))
     fn(batch.replace(friction=jnp.linspace(0.2, 0.6, 4)))
-    assert TRACE_COUNTS["azimuthal"] == n
+    assert _TRACE_COUNTS["azimuthal"] == n
     assert fn._cache_size() == 1

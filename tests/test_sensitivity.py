@@ -16,6 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from ishigami import ISHIGAMI_INDICES, ishigami_indices, ishigami_model
 
 import jaxdrum
 from jaxdrum import INPUT_FIELDS, Inputs
@@ -182,8 +183,7 @@ def test_scene_sensitivities_reach_results_files_and_netcdf(tmp_path, jac_fn):
 
 # --------------------------------------------------------------------------- Sobol: Ishigami
 def test_ishigami_formula_matches_published_values():
-    exact = jaxdrum.ishigami_indices(7.0, 0.1)
-    from jaxdrum._sobol import ISHIGAMI_INDICES
+    exact = ishigami_indices(7.0, 0.1)
 
     for k in ("S1", "ST"):
         np.testing.assert_allclose(exact[k], ISHIGAMI_INDICES[k], atol=6e-5)
@@ -191,9 +191,9 @@ def test_ishigami_formula_matches_published_values():
 
 def test_sobol_indices_of_ishigami_within_bootstrap_interval():
     ranges = {k: (-np.pi, np.pi) for k in ("x1", "x2", "x3")}
-    r = jaxdrum.sobol_indices(jaxdrum.ishigami_model(), ranges, 2**12, num_resamples=200, seed=0)
+    r = jaxdrum.sobol_indices(ishigami_model(), ranges, 2**12, num_resamples=200, seed=0)
     assert r.n_samples == 2**12 * 5 and r.names == ("x1", "x2", "x3")
-    exact = jaxdrum.ishigami_indices()
+    exact = ishigami_indices()
     for k in ("S1", "ST"):
         est, conf = getattr(r, k)["y"], getattr(r, k + "_conf")["y"]
         assert np.all(conf < 0.06), (k, conf)  # the intervals are informative, not a free pass

@@ -22,7 +22,7 @@ import jaxdrum
 import jaxdrum._output
 import jaxdrum._plots
 from jaxdrum import InputError, Inputs, validate_inputs
-from jaxdrum._model import TRACE_COUNTS
+from jaxdrum._model import _TRACE_COUNTS
 from jaxdrum._params import REGIME_BOUNDS, WARNINGS, validity_warnings
 from jaxdrum._validate import RANGES, inputs_in_range
 from jaxdrum.cli import main
@@ -40,9 +40,9 @@ def no_compile(monkeypatch):
 
     for module in (jaxdrum, jaxdrum._model, jaxdrum._run):
         monkeypatch.setattr(module, "compiled_simulator", refuse)
-    before = dict(TRACE_COUNTS)
+    before = dict(_TRACE_COUNTS)
     yield
-    assert dict(TRACE_COUNTS) == before
+    assert dict(_TRACE_COUNTS) == before
 
 
 def _run_cli(tmp_path, capsys, scene_text: str | bytes | None, *, name="scene.toml"):
