@@ -243,7 +243,8 @@ azimuthal_profile = "{out / "azimuthal_profile.csv"}"
     rows = [ln for ln in (out / "axial_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")][1:]
     (exp,) = fit["experiments"]
     assert exp["n_points"] == len(rows) >= 2  # the profiles were read as the extraction wrote them
-    az_rows = [ln for ln in (out / "azimuthal_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")][1:]
+    az_lines = (out / "azimuthal_profile.csv").read_text().splitlines()
+    az_rows = [ln for ln in az_lines if ln and not ln.startswith("#")][1:]
     assert exp["n_azimuthal_points"] == len(az_rows) >= 5
     assert math.isfinite(exp["rms_residual_by_profile"]["azimuthal"]["particle_diameters"])
     assert fit["parameters"]["granular_viscosity"]["value"] > 0  # the fitted value is judged in the dataset notebook
