@@ -28,7 +28,6 @@ cross-section), or both. Everything is validated here, before anything is compil
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import os
 import re
 from pathlib import Path
@@ -38,8 +37,7 @@ import numpy as np
 
 import jaxdrum
 from jaxdrum import InputError, Inputs, SolverSettings
-from jaxdrum._scene import INPUT_KEYS, read_toml
-from jaxdrum._validate import SCENE_KEY
+from jaxdrum._internal import INPUT_KEYS, SCENE_KEY, did_you_mean, read_toml
 
 from ._params import FITTABLE, canonical_parameter, to_unconstrained
 from ._profile import (
@@ -157,17 +155,12 @@ class Calibration:
         return dataclasses.replace(self, start=s)
 
 
-def _suggest(name, options) -> str:
-    close = difflib.get_close_matches(str(name), list(options), n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def _parse_fit(table) -> tuple[tuple[str, ...], int]:
     if not isinstance(table, dict):
         raise InputError("fit must be a table [fit] with parameters = [...]")
     for key in table:
         if key not in FIT_KEYS:
-            raise InputError(f"fit.{key}: unknown key{_suggest(key, FIT_KEYS)}; valid keys: {', '.join(FIT_KEYS)}")
+            raise InputError(f"fit.{key}: unknown key{did_you_mean(key, FIT_KEYS)}; valid keys: {', '.join(FIT_KEYS)}")
     if "parameters" not in table:
         raise InputError(
             'fit.parameters: missing; give the inputs to fit, e.g. parameters = ["granular_viscosity", "friction"]'
@@ -263,7 +256,7 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         for key in table:
             if key not in EXPERIMENT_KEYS:
                 raise InputError(
-                    f"{where}.{key}: unknown key{_suggest(key, EXPERIMENT_KEYS)}; valid keys: {', '.join(EXPERIMENT_KEYS)}"
+                    f"{where}.{key}: unknown key{did_you_mean(key, EXPERIMENT_KEYS)}; valid keys: {', '.join(EXPERIMENT_KEYS)}"
                 )
             if key in fitted_keys:
                 what = "speed" if key in _SPEED_KEYS else key

@@ -6,7 +6,7 @@ import json
 import os
 from pathlib import Path
 
-from jaxdrum._output import atomic_output_dir, save_figures
+from jaxdrum._internal import atomic_output_dir, save_figures
 
 
 def write_fit(result, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:

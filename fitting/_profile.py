@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import difflib
 import math
 import os
 from pathlib import Path
@@ -32,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxdrum import InputError
+from jaxdrum._internal import did_you_mean
 
 COLUMNS = ("z", "y", "sigma")
 AZIMUTHAL_COLUMNS = ("x", "y", "sigma")
@@ -133,8 +133,7 @@ def _read_columns(path, first: str, kind: str):
             header = cells
             for j, name in enumerate(cells):
                 if name not in columns:
-                    close = difflib.get_close_matches(name.lower(), columns, n=1, cutoff=0.5)
-                    hint = f" (did you mean {close[0]!r}?)" if close else ""
+                    hint = did_you_mean(name.lower(), columns)
                     raise ProfileError(
                         f"{_where(p, lineno)}: unknown column {name!r}{hint}; the header must name {first}, y and optionally sigma (metres)"
                     )

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from ._axial import V_disp, axial_profile, fit_chou_lee
+from ._errors import did_you_mean
 from ._params import Inputs, Lambda, canonical_input, froude
 from ._surface import STATUS_OK, AzimuthalSurface, SolverSettings, solve_surface
 from ._validate import inputs_in_range
@@ -28,11 +29,9 @@ def normalise_effects(effects: Iterable[str]) -> tuple[str, ...]:
     effects = tuple(effects)
     for e in effects:
         if e not in EFFECTS:
-            import difflib
-
-            close = difflib.get_close_matches(e, EFFECTS, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ValueError(f"simulate.effects: unknown effect {e!r}{hint}; valid: {', '.join(EFFECTS)}")
+            raise ValueError(
+                f"simulate.effects: unknown effect {e!r}{did_you_mean(e, EFFECTS, cutoff=0.6)}; valid: {', '.join(EFFECTS)}"
+            )
     if not effects:
         raise ValueError("simulate.effects: empty; valid: " + ", ".join(EFFECTS))
     return tuple(e for e in EFFECTS if e in effects)

@@ -78,11 +78,9 @@ def canonical_input(name: str) -> str:
         return name
     if name in ALIASES:
         return ALIASES[name]
-    import difflib
+    from ._errors import did_you_mean
 
-    options = list(INPUT_FIELDS) + list(ALIASES)
-    close = difflib.get_close_matches(name, options, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    hint = did_you_mean(name, list(INPUT_FIELDS) + list(ALIASES), cutoff=0.6)
     raise ValueError(
         f"unknown input {name!r}{hint}; valid inputs: {', '.join(INPUT_FIELDS)} or aliases {', '.join(ALIASES)}"
     )

@@ -11,7 +11,6 @@ Ishigami function (``tests/ishigami.py``), whose indices are known.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -19,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import InputError
+from ._errors import InputError, closest, did_you_mean
 
 #: A model for ``sobol_indices``: {input name: (M,) float64} -> {output name: (M,) float64}.
 Model = Callable[[Mapping[str, np.ndarray]], Mapping[str, np.ndarray]]
@@ -253,9 +252,9 @@ def output_name(name: str) -> str:
     group = name.split(".", 1)[0] if "." in name else None
     if short in OUTPUTS and (group is None or OUTPUTS[short][0] == group):
         return short
-    close = difflib.get_close_matches(name, list(OUTPUTS), n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    raise ValueError(f"unknown output {name!r}{hint}; valid outputs: {', '.join(OUTPUTS)}")
+    raise ValueError(
+        f"unknown output {name!r}{did_you_mean(name, OUTPUTS, cutoff=0.6)}; valid outputs: {', '.join(OUTPUTS)}"
+    )
 
 
 def scene_model(scene, outputs: tuple[str, ...] | None = None, progress: bool | None = None) -> Model:
@@ -335,11 +334,10 @@ def parse_ranges(table) -> dict[str, tuple[float, float]]:
                 skey = SCENE_KEY[canonical_input(key)]
             except ValueError:
                 by_name = {k.split(".")[1]: k for k in SWEEPABLE}
-                close = difflib.get_close_matches(key, SWEEPABLE, n=1, cutoff=0.6) or [
-                    by_name[c]
-                    for c in difflib.get_close_matches(key.rsplit(".", 1)[-1], list(by_name), n=1, cutoff=0.6)
-                ]
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                close = closest(key, SWEEPABLE, cutoff=0.6) or by_name.get(
+                    closest(key.rsplit(".", 1)[-1], by_name, cutoff=0.6)
+                )
+                hint = f" (did you mean {close!r}?)" if close else ""
                 raise InputError(
                     f'ranges."{key}": not an input{hint}; valid keys: {", ".join(SWEEPABLE)} or aliases such as eta, mu'
                 ) from None
@@ -379,9 +377,9 @@ def parse_sobol(table) -> SobolOptions:
     kw: dict[str, Any] = {}
     for key, v in table.items():
         if key not in SOBOL_KEYS:
-            close = difflib.get_close_matches(key, SOBOL_KEYS, n=1, cutoff=0.5)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise InputError(f"sobol.{key}: unknown key{hint}; valid keys: {', '.join(SOBOL_KEYS)}")
+            raise InputError(
+                f"sobol.{key}: unknown key{did_you_mean(key, SOBOL_KEYS)}; valid keys: {', '.join(SOBOL_KEYS)}"
+            )
         if key == "samples":
             if isinstance(v, bool) or not isinstance(v, int) or not (2 <= v <= 1 << 20) or v & (v - 1):
                 near = (

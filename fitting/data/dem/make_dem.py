@@ -24,7 +24,7 @@ HERE = Path(__file__).resolve().parent
 def surfaces(name: str) -> None:
     """Extract the surfaces of an existing case (as ``jaxdrum dem`` does) and note them in provenance.json."""
     from jaxdrum import load_scene
-    from jaxdrum._dem import extract_surfaces
+    from jaxdrum._internal import extract_surfaces
 
     case = HERE / name
     prov_path = case / "provenance.json"

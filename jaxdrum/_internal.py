@@ -1,0 +1,35 @@
+"""The interface of the inverse layer (``fitting/``) to jaxdrum's internals.
+
+``fitting`` imports jaxdrum's public API (``jaxdrum.__all__``) and, for the few pieces that are
+shared plumbing rather than user-facing functions, this module and no other private one. Every
+name here is kept stable for ``fitting``; a user should not need any of them.
+
+- ``INPUT_KEYS``, ``SCENE_KEY``: the scene-file tables' keys and the map from ``Inputs`` field to
+  scene key (``"granular_viscosity"`` -> ``"material.granular_viscosity"``), so that a calibration
+  file's ``[drum]`` / ``[material]`` tables read exactly as a scene's do.
+- ``read_toml``: a TOML file as a dict, its errors as one-line ``InputError``.
+- ``did_you_mean``, ``closest``: the one "did you mean" hint of every message.
+- ``atomic_output_dir``, ``save_figures``: output directories written whole or not at all.
+- ``UNITS``: the one table of SI units of inputs and outputs.
+- ``omega_from_fraction``: the one place a critical-speed fraction becomes omega (rad/s).
+- ``extract_surfaces``: DEM particle snapshots to free-surface profiles (the DEM data scripts).
+"""
+
+from __future__ import annotations
+
+from ._dem import extract_surfaces
+from ._errors import closest, did_you_mean
+from ._output import atomic_output_dir, save_figures
+from ._scene import INPUT_KEYS, read_toml
+from ._validate import SCENE_KEY
+
+__all__ = [
+    "INPUT_KEYS",
+    "SCENE_KEY",
+    "atomic_output_dir",
+    "closest",
+    "did_you_mean",
+    "extract_surfaces",
+    "read_toml",
+    "save_figures",
+]
