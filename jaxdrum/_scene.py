@@ -450,6 +450,10 @@ def read_toml(path: str | os.PathLike, what: str = "scene") -> dict:
         raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"{p}: invalid TOML: {err}") from None
+    except RecursionError:  # arrays or inline tables nested deeper than Python's recursion limit
+        raise InputError(f"{p}: invalid {what} file: arrays or tables nested too deeply") from None
+    except ValueError as err:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise InputError(f"{p}: invalid {what} file: {str(err).split(';')[0]}") from None
 
 
 def read_json_scene(path: str | os.PathLike) -> dict:
@@ -466,6 +470,10 @@ def read_json_scene(path: str | os.PathLike) -> dict:
         raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
     except json.JSONDecodeError as err:
         raise InputError(f"{p}: invalid JSON: {err}") from None
+    except RecursionError:
+        raise InputError(f"{p}: invalid scene file: arrays or objects nested too deeply") from None
+    except ValueError as err:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise InputError(f"{p}: invalid scene file: {str(err).split(';')[0]}") from None
     if isinstance(data, dict) and "scene" in data and "n_cases" in data:
         data = data["scene"]  # a results.json: rerun its resolved scene
     return data

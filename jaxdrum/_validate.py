@@ -100,7 +100,10 @@ def show(value) -> str:
     if isinstance(value, (bool, np.bool_)):
         return repr(bool(value))
     if isinstance(value, (int, np.integer)):
-        return str(int(value))
+        value = int(value)
+        if value.bit_length() > 64:  # (str() of an integer over 4300 digits raises ValueError)
+            return f"{'-' * (value < 0)}(an integer of {value.bit_length()} bits)"
+        return str(value)
     if isinstance(value, (float, np.floating)):
         return repr(float(value))
     text = repr(value)
@@ -124,7 +127,7 @@ def _type_name(value) -> str:
 def out_of_range(label: str, value, rng: Range) -> InputError:
     """The error for ``label = value`` outside ``rng``."""
     unit = f" {rng.unit}" if rng.unit else ""
-    v = float(value)
+    v = number(label, value)
     if not math.isfinite(v):
         problem = "must be a finite number"
     elif rng.lo == 0.0 and rng.hi == math.inf and not rng.lo_closed:
@@ -155,7 +158,10 @@ def number(label: str, value) -> float:
             except ValueError:
                 pass
         raise InputError(f"{label} = {show(value)}: must be a number, got {_type_name(value)}{hint}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an integer beyond the float64 range: out of range as an infinite float is
+        return math.inf if value > 0 else -math.inf
 
 
 def check_value(name: str, value, label: str | None = None) -> float:
