@@ -9,7 +9,19 @@ from collections.abc import Iterable
 
 class InputError(ValueError):
     """An input, scene or data file is out of range or malformed. Its message is one line that
-    names the field (or file and line), the value and the valid range."""
+    names the field (or file and line), the value and the valid range.
+
+    The message is kept to one line whatever it quotes: a control or line-separator character
+    (a key written as ``"a\\nb"`` in TOML, a CSV cell) is shown as its escape (``\\n``)."""
+
+    def __init__(self, message: object = "", *args: object) -> None:
+        super().__init__(_one_line(str(message)), *args)
+
+
+def _one_line(text: str) -> str:
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
 
 
 def closest(

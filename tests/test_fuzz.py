@@ -192,7 +192,7 @@ def _read(loader, path: Path):
         return loader(path)
     except InputError as err:
         msg = str(err)
-        assert msg and "\n" not in msg and "\r" not in msg, repr(msg)
+        assert msg and len(msg.splitlines()) == 1, repr(msg)
         assert "Traceback" not in msg
         return None
 
