@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import jaxdrum
-from jaxdrum import Inputs
+from jaxdrum import Inputs, speed_from_fraction
 
 from ._params import physical_numpy
 
@@ -36,7 +36,7 @@ def profile_band(result, i: int, z, n_draws: int = 200, seed: int = 0, level: fl
     for j, f in enumerate(result.parameters):
         base[f] = draws[:, j]
     if e.critical_speed_fraction is not None and "speed" not in result.parameters:
-        base["speed"] = e.critical_speed_fraction * np.sqrt(base["gravity"] / base["radius"])
+        base["speed"] = speed_from_fraction(e.critical_speed_fraction, base["radius"], base["gravity"])
     sim = jaxdrum.compiled_simulator(("azimuthal",), (), cal.settings, 101, True)
     out = jaxdrum.run_batched(sim, Inputs(**base), chunk_size=n_draws)
     ok = out["status"] == 0

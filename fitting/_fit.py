@@ -11,7 +11,7 @@ import numpy as np
 from scipy import stats
 
 import jaxdrum
-from jaxdrum import InputError, Inputs
+from jaxdrum import InputError, Inputs, speed_from_fraction
 
 from ._calibration import Calibration
 from ._objective import FEATURES, compiled_objective, mask, pack
@@ -94,7 +94,7 @@ class FitResult:
         changes = {f: float(v) for f, v in zip(self.parameters, self.value)}
         x = e.inputs.replace(**changes)
         if e.critical_speed_fraction is not None:
-            x = x.replace(speed=e.critical_speed_fraction * math.sqrt(float(x.gravity) / float(x.radius)))
+            x = x.replace(speed=speed_from_fraction(e.critical_speed_fraction, float(x.radius), float(x.gravity)))
         return x.as_arrays()
 
     def as_dict(self) -> dict:

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdrum
-from jaxdrum import Inputs, SolverSettings
+from jaxdrum import Inputs, SolverSettings, speed_from_fraction
 
 from ._params import to_physical
 
@@ -135,7 +135,7 @@ def experiment_inputs(fields: tuple[str, ...], u, data: ProblemData) -> Inputs:
     E = data.use_fraction.shape[0]
     inp = data.inputs.replace(**{f: jnp.broadcast_to(v, (E,)) for f, v in values.items()})
     if "speed" not in fields:
-        by_fraction = data.fraction * jnp.sqrt(inp.gravity / inp.radius)
+        by_fraction = speed_from_fraction(data.fraction, inp.radius, inp.gravity)
         inp = inp.replace(speed=jnp.where(data.use_fraction > 0, by_fraction, inp.speed))
     return inp
 

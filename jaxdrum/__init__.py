@@ -27,6 +27,7 @@ from ._params import (
     critical_speed,
     froude,
     regime,
+    speed_from_fraction,
 )
 from ._particles import ParticleData, read_particle_data
 from ._run import Results, run_scene
@@ -98,6 +99,7 @@ __all__ = [
     "differentiable_curve",
     "compiled_simulator",
     "critical_speed",
+    "speed_from_fraction",
     "enable_compilation_cache",
     "fit_chou_lee",
     "froude",

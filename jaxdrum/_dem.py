@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ._errors import InputError, did_you_mean
+from ._params import critical_speed
 from ._validate import Range, show
 
 DEM_DUMP = "dump.drum.gz"
@@ -285,7 +286,7 @@ def lammps_input(s: DemSetup, dump: str = DEM_DUMP) -> str:
         "# jaxdrum dem: rotating drum (DEM output, not a measurement)",
         f"# scene: {os.path.basename(s.source) if s.source else '(none)'}",
         f"# R = {R} m, L = {L} m, d = {d} m, rho_p = {s.density} kg/m^3, fill = {s.fill}, phi = {s.solids_fraction}",
-        f"# omega = {s.omega!r} rad/s ({s.omega / math.sqrt(s.gravity / R):.4g} of critical), counter-clockwise seen from +z: bed rises at x > 0",
+        f"# omega = {s.omega!r} rad/s ({s.omega / critical_speed(R, s.gravity):.4g} of critical), counter-clockwise seen from +z: bed rises at x > 0",
         f"# N = {s.n_particles}, dt = {s.time_step!r} s ({s.time_step / s.rayleigh_time:.4g} Rayleigh times), "
         f"{s.steps_per_frame} steps per frame, {s.frames_per_revolution} frames per revolution",
         f"# settle {settle_r:g} revolutions ({s.settle_steps} steps), average {avg_r:g} revolutions ({s.average_steps} steps)",
@@ -503,7 +504,7 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None) -> di
             "operation": {
                 "fill_target": setup.fill,
                 "omega_rad_s": setup.omega,
-                "critical_speed_fraction": setup.omega / math.sqrt(setup.gravity / setup.radius),
+                "critical_speed_fraction": float(setup.omega / critical_speed(setup.radius, setup.gravity)),
                 "rotation": "counter-clockwise seen from +z (omega along +z): bed rises on the x > 0 side",
             },
             "dem": {k: v for k, v in setup.dem.items()},

@@ -12,6 +12,27 @@ import numpy as np
 GRAVITY = 9.81  # m/s^2, Table I
 
 
+def critical_speed(radius, gravity=GRAVITY):
+    """Critical speed omega_c = sqrt(g / R) (rad/s), at which the charge centrifuges; radius R (m),
+    gravity g (m/s^2).
+
+    The one place jaxdrum and fitting compute it. Python floats and NumPy arrays give NumPy float64;
+    JAX arrays, traced or not, give a JAX array (so it composes with jit, vmap and grad). Both
+    are one division and one square root, each correctly rounded (IEEE 754), so the value is the
+    same to the bit whichever kind of number goes in.
+    """
+    if isinstance(radius, jax.Array) or isinstance(gravity, jax.Array):
+        return jnp.sqrt(gravity / radius)
+    return np.sqrt(np.divide(gravity, radius, dtype=np.float64))
+
+
+def speed_from_fraction(fraction, radius, gravity=GRAVITY):
+    """Drum speed omega = fraction * sqrt(g / R) (rad/s) for a fraction of the critical speed
+    (dimensionless); radius R (m), gravity g (m/s^2). Floats, NumPy or JAX arrays, as
+    ``critical_speed``."""
+    return fraction * critical_speed(radius, gravity)
+
+
 class Inputs(eqx.Module):
     """Every continuous input of the model, SI units. Defaults: Table I of the paper.
 
@@ -40,7 +61,7 @@ class Inputs(eqx.Module):
     repose_angle: jax.Array | float = 40.0
     granular_viscosity: jax.Array | float = 0.006
     friction: jax.Array | float = 0.4
-    speed: jax.Array | float = 0.6 * float(np.sqrt(GRAVITY / 0.238))
+    speed: jax.Array | float = float(speed_from_fraction(0.6, 0.238))
     fill: jax.Array | float = 0.4
     gravity: jax.Array | float = GRAVITY
 
@@ -84,11 +105,6 @@ def canonical_input(name: str) -> str:
     raise ValueError(
         f"unknown input {name!r}{hint}; valid inputs: {', '.join(INPUT_FIELDS)} or aliases {', '.join(ALIASES)}"
     )
-
-
-def critical_speed(radius, gravity=GRAVITY):
-    """Critical speed omega_c = sqrt(g / R) (rad/s), at which the charge centrifuges."""
-    return jnp.sqrt(gravity / radius)
 
 
 def froude(inputs: Inputs):

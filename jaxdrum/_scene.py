@@ -27,7 +27,7 @@ import numpy as np
 
 from ._errors import InputError, did_you_mean
 from ._model import EFFECTS, normalise_effects
-from ._params import ALIASES, INPUT_FIELDS, Inputs, canonical_input
+from ._params import ALIASES, INPUT_FIELDS, Inputs, canonical_input, speed_from_fraction
 from ._surface import _SOLVERS, SolverSettings
 from ._validate import SCENE_KEY, Range, check_cases, check_value, number, out_of_range, show
 
@@ -203,7 +203,7 @@ class Scene:
                 fields[INPUT_KEYS[table][name]] = arr
         if "operation.critical_speed_fraction" in per_case:
             frac = per_case["operation.critical_speed_fraction"]
-            fields["speed"] = frac * np.sqrt(fields["gravity"] / fields["radius"])
+            fields["speed"] = speed_from_fraction(frac, fields["radius"], fields["gravity"])
         if self.sweep:
             check_cases(fields, SCENE_KEY, self.describe_case)
         else:

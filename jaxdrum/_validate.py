@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import InputError, did_you_mean
-from ._params import ALIASES, INPUT_FIELDS, Inputs
+from ._params import ALIASES, INPUT_FIELDS, Inputs, critical_speed
 
 MU_MAX = math.sqrt(3.0)
 
@@ -140,7 +140,7 @@ def out_of_range(label: str, value, rng: Range) -> InputError:
 
 def above_critical(label: str, speed: float, radius: float, gravity: float) -> InputError:
     """The error for a speed at or above the critical speed sqrt(g / R) (rad/s)."""
-    wc = math.sqrt(gravity / radius)
+    wc = float(critical_speed(radius, gravity))
     return InputError(
         f"{label} = {show(speed)} rad/s: at or above the critical speed sqrt(g/R) = {wc:.6g} rad/s "
         f"(critical_speed_fraction {speed / wc:.4g}); {_CENTRIFUGES}, valid range is (0, {wc:.6g}) rad/s"
@@ -251,7 +251,7 @@ def check_cases(
             i = int(np.argmax(bad))
             raise out_of_range(where(f, i), a[i].item(), RANGES[f])
     w, R, g = arrays["speed"], arrays["radius"], arrays["gravity"]
-    bad = w >= np.sqrt(g / R)
+    bad = w >= critical_speed(R, g)
     if bad.any():
         i = int(np.argmax(bad))
         raise above_critical(where("speed", i), float(w[i]), float(R[i]), float(g[i]))
@@ -285,4 +285,4 @@ def inputs_in_range(inputs: Inputs):
     for f in INPUT_FIELDS:
         v = jnp.asarray(getattr(inputs, f))
         ok = ok & jnp.isfinite(v) & RANGES[f].contains(v)
-    return ok & (inputs.speed < jnp.sqrt(inputs.gravity / inputs.radius))
+    return ok & (inputs.speed < critical_speed(inputs.radius, inputs.gravity))
