@@ -17,23 +17,28 @@ import numpy as np
 
 import jaxdrum
 from jaxdrum import InputError
+from jaxdrum._internal import INPUT_UNITS, spelled
 
 MU_MAX = math.sqrt(3.0)
 
 #: Fittable input fields: field -> (lower, upper, unit); upper None means (lower, inf), fitted in log space.
+#: The units are jaxdrum's (``jaxdrum._internal.INPUT_UNITS``), spelled as fit.json writes them.
+_BOUNDS: dict[str, tuple[float, float | None]] = {
+    "radius": (0.0, None),
+    "length": (0.0, None),
+    "particle_density": (0.0, None),
+    "solids_fraction": (0.0, 1.0),
+    "particle_diameter": (0.0, None),
+    "layer_depth": (0.0, None),
+    "repose_angle": (0.0, 90.0),
+    "granular_viscosity": (0.0, None),
+    "friction": (0.0, MU_MAX),
+    "speed": (0.0, None),
+    "fill": (0.0, 1.0),
+    "gravity": (0.0, None),
+}
 FITTABLE: dict[str, tuple[float, float | None, str]] = {
-    "radius": (0.0, None, "m"),
-    "length": (0.0, None, "m"),
-    "particle_density": (0.0, None, "kg/m^3"),
-    "solids_fraction": (0.0, 1.0, "-"),
-    "particle_diameter": (0.0, None, "m"),
-    "layer_depth": (0.0, None, "particle diameters"),
-    "repose_angle": (0.0, 90.0, "degrees"),
-    "granular_viscosity": (0.0, None, "Pa s"),
-    "friction": (0.0, MU_MAX, "-"),
-    "speed": (0.0, None, "rad/s"),
-    "fill": (0.0, 1.0, "-"),
-    "gravity": (0.0, None, "m/s^2"),
+    f: (lo, hi, spelled(INPUT_UNITS[f], "-", "degrees")) for f, (lo, hi) in _BOUNDS.items()
 }
 
 

@@ -10,8 +10,7 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 - ``read_toml``: a TOML file as a dict, its errors as one-line ``InputError``.
 - ``did_you_mean``, ``closest``: the one "did you mean" hint of every message.
 - ``atomic_output_dir``, ``save_figures``: output directories written whole or not at all.
-- ``UNITS``: the one table of SI units of inputs and outputs.
-- ``omega_from_fraction``: the one place a critical-speed fraction becomes omega (rad/s).
+- ``INPUT_UNITS``, ``OUTPUT_UNITS``, ``spelled``: the one table of units (``jaxdrum/_units.py``).
 - ``extract_surfaces``: DEM particle snapshots to free-surface profiles (the DEM data scripts).
 """
 
@@ -21,10 +20,13 @@ from ._dem import extract_surfaces
 from ._errors import closest, did_you_mean
 from ._output import atomic_output_dir, save_figures
 from ._scene import INPUT_KEYS, read_toml
+from ._units import INPUT_UNITS, OUTPUT_UNITS, spelled
 from ._validate import SCENE_KEY
 
 __all__ = [
     "INPUT_KEYS",
+    "INPUT_UNITS",
+    "OUTPUT_UNITS",
     "SCENE_KEY",
     "atomic_output_dir",
     "closest",
@@ -32,4 +34,5 @@ __all__ = [
     "extract_surfaces",
     "read_toml",
     "save_figures",
+    "spelled",
 ]

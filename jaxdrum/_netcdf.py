@@ -15,58 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-#: Units of the scene keys (the dimension coordinates of a sweep).
-KEY_UNITS = {
-    "drum.radius": "m",
-    "drum.length": "m",
-    "material.particle_density": "kg/m^3",
-    "material.solids_fraction": "1",
-    "material.particle_diameter": "m",
-    "material.layer_depth": "particle diameters",
-    "material.repose_angle": "degree",
-    "material.granular_viscosity": "Pa s",
-    "material.friction": "1",
-    "operation.critical_speed_fraction": "1",
-    "operation.speed": "rad/s",
-    "operation.fill": "1",
-    "environment.gravity": "m/s^2",
-}
-_FIELD_UNITS = {k.split(".")[1]: u for k, u in KEY_UNITS.items()}
-_ALIAS_UNITS = {
-    "R": "m",
-    "L": "m",
-    "rho": "kg/m^3",
-    "phi": "1",
-    "d": "m",
-    "h0": "particle diameters",
-    "theta0": "degree",
-    "eta": "Pa s",
-    "mu": "1",
-    "omega": "rad/s",
-    "alpha": "1",
-    "g": "m/s^2",
-}
-_OUTPUT_UNITS = {
-    "Lambda": "1",
-    "omega": "rad/s",
-    "froude": "1",
-    "y_mid": "m",
-    "x_mid": "m",
-    "y_end": "m",
-    "x_end": "m",
-    "x_start": "m",
-    "y_start": "m",
-    "fill": "1",
-    "fill_residual": "1",
-    "inflection_distance": "m",
-    "newton_steps": "1",
-    "solver_tier": "1",
-    "solver_error": "m",
-    "V_disp": "m",
-    "y_center": "m",
-    "y_c": "m",
-    "alpha_z": "1/m",
-}
+from ._params import ALIASES
+from ._units import INPUT_UNITS, OUTPUT_UNITS
+from ._validate import SCENE_KEY
+
+#: Units of the scene keys (the dimension coordinates of a sweep), of input fields and aliases, and of outputs.
+KEY_UNITS = {key: INPUT_UNITS[key.split(".")[1]] for key in (*SCENE_KEY.values(), "operation.critical_speed_fraction")}
+_FIELD_UNITS = INPUT_UNITS
+_ALIAS_UNITS = {alias: INPUT_UNITS[field] for alias, field in ALIASES.items()}
+_OUTPUT_UNITS = OUTPUT_UNITS
 
 
 def output_units(name: str) -> str:

@@ -14,6 +14,7 @@ from ._axial import V_disp as _V_disp
 from ._axial import axial_profile, chou_lee, fit_chou_lee
 from ._params import Inputs, Lambda
 from ._surface import SolverSettings, surface_curve, surface_curve_at
+from ._units import INPUT_UNITS, spelled
 
 _curve = jax.jit(surface_curve, static_argnames=("n_points", "settings"))
 _curve_at = jax.jit(surface_curve_at, static_argnames=("tier", "n_points", "settings"))
@@ -133,17 +134,7 @@ def plot_sweep(results, output: str, ax=None):
     return ax
 
 
-_INPUT_UNITS = {
-    "radius": "m",
-    "length": "m",
-    "particle_density": "kg/m^3",
-    "particle_diameter": "m",
-    "layer_depth": "particle diameters",
-    "repose_angle": "deg",
-    "granular_viscosity": "Pa s",
-    "speed": "rad/s",
-    "gravity": "m/s^2",
-}
+_INPUT_UNITS = {f: spelled(u, "-", "deg") for f, u in INPUT_UNITS.items()}
 
 
 def _input_label(key: str) -> str:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError, closest, did_you_mean
+from ._units import OUTPUT_UNITS, spelled
 
 #: A model for ``sobol_indices``: {input name: (M,) float64} -> {output name: (M,) float64}.
 Model = Callable[[Mapping[str, np.ndarray]], Mapping[str, np.ndarray]]
@@ -231,19 +232,20 @@ def sobol_indices(
 
 # --------------------------------------------------------------------------- the drum model
 #: Output name -> (effect group, units). Dotted names ``group.name`` are accepted too.
-OUTPUTS = {
-    "y_mid": ("azimuthal", "m"),
-    "y_end": ("azimuthal", "m"),
-    "x_mid": ("azimuthal", "m"),
-    "x_end": ("azimuthal", "m"),
-    "x_start": ("azimuthal", "m"),
-    "y_start": ("azimuthal", "m"),
-    "V_disp": ("axial", "m"),
-    "y_center": ("axial", "m"),
-    "y_c": ("chou_lee", "m"),
-    "alpha_z": ("chou_lee", "1/m"),
-    "Lambda": (None, "-"),
+_GROUPS = {
+    "y_mid": "azimuthal",
+    "y_end": "azimuthal",
+    "x_mid": "azimuthal",
+    "x_end": "azimuthal",
+    "x_start": "azimuthal",
+    "y_start": "azimuthal",
+    "V_disp": "axial",
+    "y_center": "axial",
+    "y_c": "chou_lee",
+    "alpha_z": "chou_lee",
+    "Lambda": None,
 }
+OUTPUTS = {name: (group, spelled(OUTPUT_UNITS[name], "-")) for name, group in _GROUPS.items()}
 
 
 def output_name(name: str) -> str:

@@ -27,6 +27,7 @@ import numpy as np
 
 from ._errors import InputError, did_you_mean
 from ._params import ALIASES, INPUT_FIELDS, Inputs, critical_speed
+from ._units import INPUT_UNITS, spelled
 
 MU_MAX = math.sqrt(3.0)
 
@@ -55,24 +56,27 @@ class Range:
 
 
 #: Valid range of each field of ``Inputs``. The speed has a second, cross-field bound: omega < sqrt(g/R).
-RANGES: dict[str, Range] = {
-    "radius": Range(0.0, unit="m"),
-    "length": Range(0.0, unit="m"),
-    "particle_density": Range(0.0, unit="kg/m^3"),
+_RANGES: dict[str, Range] = {
+    "radius": Range(0.0),
+    "length": Range(0.0),
+    "particle_density": Range(0.0),
     "solids_fraction": Range(0.0, 1.0, hi_closed=True),
-    "particle_diameter": Range(0.0, unit="m"),
-    "layer_depth": Range(0.0, unit="particle diameters"),
-    "repose_angle": Range(0.0, 90.0, lo_closed=True, unit="degrees", why="at 90 degrees the basal pressure vanishes"),
-    "granular_viscosity": Range(0.0, unit="Pa s"),
+    "particle_diameter": Range(0.0),
+    "layer_depth": Range(0.0),
+    "repose_angle": Range(0.0, 90.0, lo_closed=True, why="at 90 degrees the basal pressure vanishes"),
+    "granular_viscosity": Range(0.0),
     "friction": Range(
         0.0,
         MU_MAX,
         lo_closed=True,
         why="at or above sqrt(3) the slope equation (s - mu)(1 + s^2) = c has three real roots, so the surface is not unique",
     ),
-    "speed": Range(0.0, unit="rad/s"),
+    "speed": Range(0.0),
     "fill": Range(0.0, 1.0),
-    "gravity": Range(0.0, unit="m/s^2"),
+    "gravity": Range(0.0),
+}
+RANGES: dict[str, Range] = {
+    f: dataclasses.replace(r, unit=spelled(INPUT_UNITS[f], "", "degrees")) for f, r in _RANGES.items()
 }
 assert set(RANGES) == set(INPUT_FIELDS)
 
