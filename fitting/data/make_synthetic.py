@@ -45,7 +45,7 @@ N_XS = 40
 
 
 def experiment_inputs(fraction: float) -> jaxdrum.Inputs:
-    speed = fraction * np.sqrt(jaxdrum.GRAVITY / DRUM["radius"])
+    speed = jaxdrum.speed_from_fraction(fraction, DRUM["radius"], jaxdrum.GRAVITY)
     return jaxdrum.Inputs(**DRUM, **TRUTH, fill=FILL, speed=float(speed))
 
 

@@ -1,0 +1,156 @@
+"""The public API a user can trust (issue 13, item 12): no test helpers or instrumentation in it,
+one "did you mean" helper, one table of units, one place a critical-speed fraction becomes omega,
+and ``fitting`` on jaxdrum's public API plus the one documented internal module ``jaxdrum._internal``.
+
+The structural checks read the source with ``ast`` (so they fail when a second copy is written);
+the numerical ones compare ``critical_speed`` on floats, NumPy and (traced) JAX arrays bit for bit.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fitting
+import jaxdrum
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCES = sorted((ROOT / "jaxdrum").glob("*.py")) + sorted((ROOT / "fitting").rglob("*.py"))
+
+
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(), filename=str(path))
+
+
+def _imported_modules(tree: ast.Module) -> set[str]:
+    mods = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            mods |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            mods.add("." * node.level + node.module)
+    return mods
+
+
+def test_no_test_helpers_or_instrumentation_in_the_public_api():
+    for name in ("ishigami_model", "ishigami_indices", "TRACE_COUNTS"):
+        assert name not in jaxdrum.__all__ and not hasattr(jaxdrum, name), name
+    for mod in (jaxdrum, fitting):
+        assert all(not n.startswith("_") for n in mod.__all__)
+        assert all(hasattr(mod, n) for n in mod.__all__)
+
+
+def test_fitting_uses_only_the_public_api_and_jaxdrum_internal():
+    for path in sorted((ROOT / "fitting").rglob("*.py")):
+        private = {m for m in _imported_modules(_tree(path)) if m.startswith("jaxdrum._")}
+        assert private <= {"jaxdrum._internal"}, (path.name, private)
+        assert "jaxdrum._" not in path.read_text().replace("jaxdrum._internal", ""), path.name
+
+
+def test_one_did_you_mean_helper():
+    users = [str(p.relative_to(ROOT)) for p in SOURCES if "difflib" in _imported_modules(_tree(p))]
+    assert users == ["jaxdrum/_errors.py"], users
+    from jaxdrum._internal import did_you_mean
+
+    assert did_you_mean("viscosty", ["granular_viscosity", "friction"]) == " (did you mean 'granular_viscosity'?)"
+    assert did_you_mean("mu", ["friction"], {"mu": "friction"}) == " (did you mean 'friction'?)"
+    assert did_you_mean("zzz", ["friction"]) == ""
+
+
+def _string_dict_values(tree: ast.Module) -> set[str]:
+    return {
+        v.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Dict)
+        for v in node.values
+        if isinstance(v, ast.Constant) and isinstance(v.value, str)
+    } | {
+        e.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Dict)
+        for v in node.values
+        if isinstance(v, ast.Tuple)
+        for e in v.elts
+        if isinstance(e, ast.Constant) and isinstance(e.value, str)
+    }
+
+
+def test_one_table_of_units():
+    """Unit strings as dict values (a units table) appear in jaxdrum/_units.py only, and every
+    table that shows units agrees with it."""
+    for path in SOURCES:
+        if path != ROOT / "jaxdrum" / "_units.py":
+            hits = _string_dict_values(_tree(path)) & {"kg/m^3", "Pa s", "m/s^2", "rad/s"}
+            assert not hits, (path.name, hits)
+    from jaxdrum._netcdf import KEY_UNITS, output_units
+    from jaxdrum._units import INPUT_UNITS, OUTPUT_UNITS
+    from jaxdrum._validate import RANGES
+
+    assert set(INPUT_UNITS) == set(jaxdrum.INPUT_FIELDS) | {"critical_speed_fraction"}
+    for f in jaxdrum.INPUT_FIELDS:
+        assert KEY_UNITS[jaxdrum._internal.SCENE_KEY[f]] == INPUT_UNITS[f]
+        assert fitting._params.FITTABLE[f][2] in (INPUT_UNITS[f], "-", "degrees")
+        assert RANGES[f].unit in (INPUT_UNITS[f], "", "degrees")
+    assert RANGES["granular_viscosity"].unit == "Pa s" and RANGES["fill"].unit == ""
+    assert output_units("sensitivities.V_disp.eta") == "m / (Pa s)" and output_units("axial.V_disp") == "m"
+    assert set(OUTPUT_UNITS) >= {k.split(".")[-1] for k in ("azimuthal.y_end", "axial.V_disp", "chou_lee.alpha_z")}
+
+
+def _sqrt_of_gravity_over_radius(tree: ast.Module) -> list[int]:
+    """Lines with sqrt(<gravity-ish> / <radius-ish>) written out."""
+
+    def name(n) -> str:
+        if isinstance(n, ast.Name):
+            return n.id
+        if isinstance(n, ast.Attribute):
+            return n.attr
+        if isinstance(n, ast.Subscript) and isinstance(n.slice, ast.Constant):
+            return str(n.slice.value)
+        return ""
+
+    lines = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and name(node.func) == "sqrt" and node.args:
+            a = node.args[0]
+            if isinstance(a, ast.Call) and a.args:  # float(x.gravity) / float(x.radius)
+                a = a.args[0]
+            if isinstance(a, ast.BinOp) and isinstance(a.op, ast.Div):
+                num, den = (
+                    name(x.args[0]) if isinstance(x, ast.Call) and x.args else name(x) for x in (a.left, a.right)
+                )
+                if num in ("g", "gravity", "GRAVITY") and (den in ("R", "radius") or den.startswith("radius")):
+                    lines.append(node.lineno)
+                if isinstance(a.right, ast.Constant) and num in ("g", "gravity", "GRAVITY"):
+                    lines.append(node.lineno)
+    return lines
+
+
+def test_one_place_turns_a_critical_speed_fraction_into_omega():
+    found = {str(p.relative_to(ROOT)): _sqrt_of_gravity_over_radius(_tree(p)) for p in SOURCES}
+    found = {k: v for k, v in found.items() if v}
+    assert list(found) == ["jaxdrum/_params.py"] and len(found["jaxdrum/_params.py"]) == 1, found
+
+
+@pytest.mark.parametrize("R,g", [(0.238, 9.81), (0.1, 3.7), (0.731, 9.81), (1e-3, 24.79), (3.0, 1.62)])
+def test_critical_speed_is_bit_identical_on_floats_numpy_and_traced_jax(R, g):
+    ref = math.sqrt(g / R)  # correctly rounded division and square root (IEEE 754)
+    as_float = float(jaxdrum.critical_speed(R, g))
+    as_numpy = jaxdrum.critical_speed(np.array([R, R]), np.array([g, g]))
+    as_jax = jaxdrum.critical_speed(jnp.asarray(R), jnp.asarray(g))
+    traced = jax.jit(jaxdrum.critical_speed)(jnp.asarray(R), jnp.asarray(g))
+    vmapped = jax.jit(jax.vmap(jaxdrum.critical_speed))(jnp.array([R, R]), jnp.array([g, g]))
+    assert isinstance(jaxdrum.critical_speed(R, g), np.floating) and isinstance(as_jax, jax.Array)
+    for v in (as_float, *as_numpy, float(as_jax), float(traced), *np.asarray(vmapped)):
+        assert v == ref, (v, ref)
+    frac = 0.6
+    w = frac * ref
+    assert float(jaxdrum.speed_from_fraction(frac, R, g)) == w
+    assert float(jax.jit(jaxdrum.speed_from_fraction)(frac, jnp.asarray(R), jnp.asarray(g))) == w
+    grad = jax.grad(lambda r: jaxdrum.speed_from_fraction(frac, r, g))(jnp.asarray(R))
+    assert np.isclose(float(grad), -0.5 * w / R, rtol=1e-14)  # d omega / dR = -omega / (2 R)
