@@ -321,7 +321,7 @@ def parse_ranges(table) -> dict[str, tuple[float, float]]:
     """
     from ._params import canonical_input
     from ._scene import INPUT_KEYS, SWEEPABLE
-    from ._validate import SCENE_KEY, check_value
+    from ._validate import SCENE_KEY, check_value, number
 
     if not isinstance(table, dict) or not table:
         raise InputError(
@@ -351,7 +351,7 @@ def parse_ranges(table) -> dict[str, tuple[float, float]]:
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         ):
             raise InputError(f'ranges."{key}" = {value!r}: must be [lower, upper], two numbers')
-        lo, hi = float(value[0]), float(value[1])
+        lo, hi = (number(f'ranges."{key}"[{i}]', v) for i, v in enumerate(value))
         if not lo < hi:
             raise InputError(f'ranges."{key}" = {value!r}: lower must be below upper')
         table_name, name = skey.split(".")

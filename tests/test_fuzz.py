@@ -39,6 +39,12 @@ DATA = ROOT / "fitting" / "data"
 _README = (ROOT / "README.md").read_text()
 SCENE_TEXT = "[drum]" + _README.split("```toml\n[drum]", 1)[1].split("```", 1)[0]
 SCENE = tomllib.loads(SCENE_TEXT)
+SENSITIVITY = {k: v for k, v in SCENE.items() if k != "sweep"} | {
+    "operation": {"fill": 0.4, "critical_speed_fraction": 0.6},
+    "simulate": {"effects": ["azimuthal", "axial"], "accuracy": "fast"},
+    "ranges": {"eta": [0.004, 0.008], "operation.critical_speed_fraction": [0.3, 0.6], "drum.length": [0.45, 0.5]},
+    "sobol": {"samples": 128, "outputs": ["y_end", "V_disp"], "resamples": 200, "seed": 1, "conf_level": 0.9},
+}
 CALIBRATION_TEXT = (DATA / "example_calibration.toml").read_text()
 CALIBRATION = tomllib.loads(CALIBRATION_TEXT)
 
@@ -124,6 +130,11 @@ values = st.one_of(
     st.just([]),
     st.just({}),
     st.lists(st.floats(0.01, 0.9), min_size=1, max_size=6),  # a plausible sweep list
+    st.lists(  # a [lower, upper] pair for [ranges], sometimes with a huge integer or NaN / inf in it
+        st.one_of(st.floats(0.001, 0.9), st.sampled_from([10**400, -(10**400), math.nan, math.inf, 0, 1])),
+        min_size=2,
+        max_size=2,
+    ),
     st.sampled_from([[0.3] * 100_000, [float("nan")] * 1000, list(range(20_000))]),  # huge arrays
 )
 some_keys = st.one_of(
@@ -142,7 +153,7 @@ def mutated(draw, base: dict) -> dict:
     """``base`` with 1-4 values replaced, keys added or deleted, in its tables or at the top."""
     doc = copy.deepcopy(base)
     for _ in range(draw(st.integers(1, 4))):
-        tables = list(doc) + ["sweep", "simulate", "fit", "experiment"]
+        tables = list(doc) + ["sweep", "simulate", "fit", "experiment", "ranges", "sobol"]
         tname = draw(st.one_of(st.sampled_from(tables), st.text(max_size=8)))
         table = doc.get(tname)
         if _tables(table):
@@ -227,6 +238,8 @@ def test_the_bases_are_valid(tmp_path, cal_dir):
     """The unmutated files read (so the fuzzed cases differ from a valid file by the mutations)."""
     (tmp_path / "s.toml").write_text(to_toml(SCENE))
     assert jaxdrum.load_scene(tmp_path / "s.toml").sweep
+    (tmp_path / "sens.toml").write_text(to_toml(SENSITIVITY))
+    assert len(jaxdrum.load_sensitivity_scene(tmp_path / "sens.toml")[1]) == 3
     (cal_dir / "c.toml").write_text(to_toml(CALIBRATION))
     assert len(fitting.load_calibration(cal_dir / "c.toml").experiments) == 2
 
@@ -241,6 +254,29 @@ def test_fuzzed_scene_is_read_or_rejected_in_one_line(tmp_path, doc):
     q = tmp_path / "scene.json"
     q.write_text(json.dumps(doc, default=str), encoding="utf-8", errors="surrogatepass")
     _check_scene(_read(jaxdrum.load_scene, q))
+
+
+range_keys = st.sampled_from(["eta", "mu", "operation.critical_speed_fraction", "drum.radius", "operation.speed", "x"])
+
+
+@FUZZ
+@given(
+    doc=st.one_of(
+        mutated(SENSITIVITY),
+        st.dictionaries(range_keys, values, min_size=1, max_size=3).map(
+            lambda ranges: SENSITIVITY | {"ranges": ranges}
+        ),
+    )
+)
+def test_fuzzed_sensitivity_scene_is_read_or_rejected_in_one_line(tmp_path, doc):
+    """``jaxdrum sensitivity``'s scene: [ranges] and [sobol] besides the scene's tables."""
+    p = tmp_path / "sensitivity.toml"
+    p.write_text(to_toml(doc), encoding="utf-8", errors="surrogatepass")
+    got = _read(jaxdrum.load_sensitivity_scene, p)
+    if got is not None:
+        scene, ranges, _ = got
+        _check_scene(scene)
+        assert all(math.isfinite(lo) and math.isfinite(hi) and lo < hi for lo, hi in ranges.values()), ranges
 
 
 @FUZZ
