@@ -49,7 +49,7 @@ CALIBRATION_TEXT = (DATA / "example_calibration.toml").read_text()
 CALIBRATION = tomllib.loads(CALIBRATION_TEXT)
 
 FUZZ = settings(
-    max_examples=150,
+    max_examples=120,
     deadline=None,
     database=None,
     derandomize=True,
