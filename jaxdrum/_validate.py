@@ -105,7 +105,7 @@ def show(value) -> str:
         return repr(bool(value))
     if isinstance(value, (int, np.integer)):
         value = int(value)
-        if value.bit_length() > 64:  # (str() of an integer over 4300 digits raises ValueError)
+        if value.bit_length() > 256:  # (over 77 digits; str() of one over 4300 digits raises ValueError)
             return f"{'-' * (value < 0)}(an integer of {value.bit_length()} bits)"
         return str(value)
     if isinstance(value, (float, np.floating)):
