@@ -18,6 +18,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 import jaxdrum
+from jaxdrum._output import MARKER  # the output directory's marker file
 from jaxdrum.cli import main
 
 pytest.importorskip("skimage")
@@ -222,7 +223,7 @@ def test_cli_lammps_gz_and_csv(known, frames, scene_file, tmp_path, capsys):
     _write_dump(dump, frames[:4], opener=gzip.open)
     out = tmp_path / "out"
     assert main(["surface", str(dump), "--drum", str(scene_file), "--out", str(out)]) == 0
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != MARKER)
     assert names == ["axial.png", "axial_profile.csv", "azimuthal.png", "azimuthal_profile.csv", "surface.json"]
     prof = read_profile(out / "axial_profile.csv")
     assert prof.sigma is not None and np.all((prof.z >= 0) & (prof.z <= L))
@@ -318,7 +319,11 @@ def test_photo_two_pixels(known, scene_file, tmp_path):
     )
     assert dist.max() < 2.0 and e_mid < 2.0 and e_end < 2.0
     assert not (out / "axial_profile.csv").exists()  # a photo through the end wall shows no axial profile
-    assert sorted(p.name for p in out.iterdir()) == ["azimuthal.png", "azimuthal_profile.csv", "surface.json"]
+    assert sorted(p.name for p in out.iterdir() if p.name != MARKER) == [
+        "azimuthal.png",
+        "azimuthal_profile.csv",
+        "surface.json",
+    ]
 
 
 # --------------------------------------------------------------------------- bad input

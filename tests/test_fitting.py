@@ -23,6 +23,7 @@ import pytest
 
 import fitting
 import jaxdrum
+from jaxdrum._output import MARKER  # the output directory's marker file
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -204,7 +205,7 @@ def test_two_speeds_identify_eta(tmp_path):
         assert abs(p["value"] - truth) < 3 * p["stderr"]
     assert len(d["Lambda"]) == 2 and all(v > 0 for v in d["Lambda"])
     assert set(d) >= {"parameters", "Lambda", "loss", "converged", "iterations", "warnings", "loss_history"}
-    assert sorted(p.name for p in out.iterdir()) == ["fast.png", "fit.json", "slow.png"]
+    assert sorted(p.name for p in out.iterdir() if p.name != MARKER) == ["fast.png", "fit.json", "slow.png"]
     assert d["chi2"] / d["dof"] == pytest.approx(1.0, abs=0.5)
 
 
@@ -464,6 +465,12 @@ def test_shipped_data_are_labelled_synthetic():
 
 # --------------------------------------------------------------------------- notebook
 @pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("JAXDRUM_EXECUTE_NOTEBOOKS") != "1",
+    reason="executes the notebook at reduced size (4-6 min on 2 cores); the committed notebook's printed numbers are "
+    "checked against the code by test_notebook_numbers.py and its API use by test_notebooks.py; "
+    "JAXDRUM_EXECUTE_NOTEBOOKS=1 runs it",
+)
 def test_calibration_notebook_executes():
     import nbformat
     from nbclient import NotebookClient

@@ -69,3 +69,26 @@ def test_stale_output_is_detected():
     assert_same_numbers(nb, nb, "reproduction")
     with pytest.raises(AssertionError, match="re-execute"):
         assert_same_numbers(stale, nb, "reproduction")
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in NOTEBOOKS.glob("*.ipynb")))
+def test_notebook_code_uses_the_current_api(name):
+    """Every notebook's code parses, and every ``jaxdrum.X`` / ``fitting.X`` it uses exists, so a renamed or
+    removed public name fails here even for the notebooks CI does not execute."""
+    import ast
+
+    import fitting
+    import jaxdrum
+
+    nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+    missing = []
+    for i, c in enumerate(nb.cells):
+        if c.cell_type != "code":
+            continue
+        tree = ast.parse(c.source)  # a syntax error fails the test
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+                module = {"jaxdrum": jaxdrum, "fitting": fitting}.get(node.value.id)
+                if module is not None and not hasattr(module, node.attr):
+                    missing.append(f"cell {i}: {node.value.id}.{node.attr}")
+    assert not missing, f"{name}.ipynb uses names that no longer exist: {missing}"

@@ -20,6 +20,7 @@ from ishigami import ISHIGAMI_INDICES, ishigami_indices, ishigami_model
 
 import jaxdrum
 from jaxdrum import INPUT_FIELDS, Inputs
+from jaxdrum._output import MARKER  # the output directory's marker file
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
@@ -238,7 +239,7 @@ def test_sensitivity_command_on_the_drum(tmp_path):
     scene.write_text(SENS_SCENE)
     out = tmp_path / "out"
     assert main(["sensitivity", str(scene), "--out", str(out), "-q"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["sobol.csv", "sobol.json", "sobol.png"]
+    assert sorted(p.name for p in out.iterdir() if p.name != MARKER) == ["sobol.csv", "sobol.json", "sobol.png"]
     js = json.loads((out / "sobol.json").read_text())
     assert js["n_samples"] == 128 * 5
     assert list(js["ranges"]) == ["material.granular_viscosity", "operation.speed", "drum.length"]
@@ -300,6 +301,12 @@ def test_sensitivity_scene_accepts_aliases_and_defaults(tmp_path):
 
 # --------------------------------------------------------------------------- notebooks
 @pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("JAXDRUM_EXECUTE_NOTEBOOKS") != "1",
+    reason="executes the notebook at reduced size (3-6 min on 2 cores); the committed notebook's printed numbers are "
+    "checked against the code by test_notebook_numbers.py and its API use by test_notebooks.py; "
+    "JAXDRUM_EXECUTE_NOTEBOOKS=1 runs it",
+)
 @pytest.mark.parametrize(
     "name, expected",
     [
