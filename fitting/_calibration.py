@@ -10,6 +10,11 @@ friction = 0.3                # starting guess
 [fit]
 parameters = ["granular_viscosity", "friction"]   # any continuous scene inputs (or eta, mu, omega)
 max_iterations = 100          # optional: L-BFGS iterations before the Levenberg-Marquardt polish
+starts = 64                   # optional: multi-start from 64 Sobol points of the box (+ the guess)
+bootstrap = 200               # optional: 200 refits on resampled residuals (percentile intervals)
+seed = 0                      # optional: of the Sobol scrambling and the resampling
+[fit.box]                     # optional: the multi-start box (SI units; default: a decade either
+granular_viscosity = [1e-4, 1e-1]  # side of a positive guess, the middle 90 % of a bounded range)
 [[experiment]]
 critical_speed_fraction = 0.3 # any scene input key (flat) except the fitted ones
 fill = 0.4
@@ -35,7 +40,11 @@ flux_coefficient = 0.1
 (then ``[fit] parameters`` and ``[model] azimuthal/axial`` are not given: each pair is fitted as
 its own calibration, ``Calibration.comparison``).
 
-Everything outside ``[fit]`` and ``[[experiment]]`` is the base scene shared by all experiments;
+The ensembles (``starts``, ``bootstrap``: ``_ensemble``) run in-process on every local device, or
+on a Dask cluster with ``--workers N`` / ``--scheduler ADDRESS`` or a ``[compute]`` table
+(``scheduler`` or ``workers``).
+
+Everything outside ``[fit]``, ``[compute]`` and ``[[experiment]]`` is the base scene shared by all experiments;
 each experiment overrides the keys it names. The values of the fitted parameters in the base
 scene are the starting guesses; a fitted parameter is shared by every experiment, so no
 experiment may set it. An experiment gives an axial ``profile``, an ``azimuthal_profile`` (a
@@ -55,10 +64,11 @@ import numpy as np
 
 import jaxdrum
 from jaxdrum import InputError, Inputs, SolverSettings
-from jaxdrum._internal import INPUT_KEYS, SCENE_KEY, did_you_mean, read_toml
+from jaxdrum._internal import INPUT_KEYS, SCENE_KEY, Compute, did_you_mean, parse_compute, read_toml
 
+from ._ensemble import ENSEMBLE_LANES
 from ._models import check_model_parameters, default_parameters, parse_model_list
-from ._params import FITTABLE, canonical_parameter, to_unconstrained
+from ._params import FITTABLE, canonical_parameter, to_unconstrained, unit
 from ._profile import (
     AzimuthalProfile,
     Profile,
@@ -69,7 +79,11 @@ from ._profile import (
     read_profile,
 )
 
-FIT_KEYS = ("parameters", "max_iterations", "models")
+FIT_KEYS = ("parameters", "max_iterations", "models", "starts", "bootstrap", "seed", "box")
+#: [fit] keys that every pair of a comparison of models shares
+_COMMON_FIT_KEYS = ("max_iterations", "starts", "bootstrap", "seed", "box")
+#: [compute] keys of ``jaxdrum run`` that a fit does not use
+_RUN_ONLY_COMPUTE_KEYS = ("chunk_size", "stream", "csv")
 #: flat experiment key -> scene table
 EXPERIMENT_INPUT_KEYS = {key: table for table, keys in INPUT_KEYS.items() for key in keys}
 EXPERIMENT_KEYS = ("profile", "azimuthal_profile", "name") + tuple(EXPERIMENT_INPUT_KEYS)
@@ -121,6 +135,12 @@ class Calibration:
         comparison: with ``[fit] models``, one calibration per pair of models (each with its own
             ``models``, ``parameters`` and starting guesses; this calibration is the first of
             them); empty for a single fit.
+        starts: fits from that many Sobol points of ``box`` as well as from ``start`` (0: none).
+        bootstrap: refits on resampled residuals (0: none).
+        seed: of the Sobol scrambling and of the resampling.
+        box: ((field, (low, high)), ...): the multi-start box where ``[fit.box]`` sets it (SI
+            units; else ``_ensemble.default_box``).
+        compute: where the ensembles run (``[compute]``; in-process by default).
     """
 
     parameters: tuple[str, ...]
@@ -131,6 +151,11 @@ class Calibration:
     source: str | None = None
     models: jaxdrum.Models = jaxdrum.Models()
     comparison: tuple[Calibration, ...] = ()
+    starts: int = 0
+    bootstrap: int = 0
+    seed: int = 0
+    box: tuple = ()
+    compute: Any = None
 
     @property
     def weighted(self) -> bool:
@@ -217,6 +242,61 @@ def _parse_fit(table) -> tuple[tuple[str, ...], int]:
     return fields, max_it
 
 
+#: (key, smallest value other than 0, largest value)
+_ENSEMBLE_RANGES = {"starts": (2, 65536), "bootstrap": (10, 100000)}
+
+
+def _parse_ensembles(table: dict, fields, start) -> dict:
+    """``starts``, ``bootstrap``, ``seed`` and ``[fit.box]`` of ``[fit]``, validated."""
+    out = {}
+    for key, (lo, hi) in _ENSEMBLE_RANGES.items():
+        v = table.get(key, 0)
+        if isinstance(v, bool) or not isinstance(v, int) or not (v == 0 or lo <= v <= hi):
+            raise InputError(f"fit.{key} = {v!r}: must be 0 (none) or an integer in [{lo}, {hi}]")
+        out[key] = v
+    seed = table.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise InputError(f"fit.seed = {seed!r}: must be an integer in [0, 2^32)")
+    out["seed"] = seed
+    box = table.get("box", {})
+    if not isinstance(box, dict):
+        raise InputError(f"fit.box = {box!r}: must be a table [fit.box] of parameter = [low, high] (SI units)")
+    if box and not out["starts"]:
+        raise InputError("fit.box: the box of a multi-start; give fit.starts = N too (or remove [fit.box])")
+    pairs = []
+    for name, bounds in box.items():
+        f = canonical_parameter(name, "fit.box")
+        if f not in fields:
+            raise InputError(f"fit.box.{name}: not a fitted parameter; fitted: {', '.join(fields)}")
+        if (
+            not isinstance(bounds, list)
+            or len(bounds) != 2
+            or not all(isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)
+            or not bounds[0] < bounds[1]
+        ):
+            raise InputError(f"fit.box.{name} = {bounds!r}: must be [low, high] with low < high ({unit(f)})")
+        for b in bounds:
+            try:
+                to_unconstrained(f, b)
+            except InputError as err:
+                raise InputError(f"fit.box.{name}: {err}".replace("starting guess", "bound")) from None
+        pairs.append((f, (float(bounds[0]), float(bounds[1]))))
+    out["box"] = tuple(pairs)
+    return out
+
+
+def _parse_fit_compute(scene) -> Compute:
+    table = scene.extra.get("compute")
+    compute = parse_compute(table)
+    for key in _RUN_ONLY_COMPUTE_KEYS:
+        if isinstance(table, dict) and key in table:
+            raise InputError(
+                f"compute.{key}: not used by a fit (its ensembles run {ENSEMBLE_LANES} fits per task); "
+                "keep scheduler or workers"
+            )
+    return compute
+
+
 def _experiment_name(i: int, table: dict, profile) -> str:
     name = table.get("name")
     if name is None:
@@ -278,6 +358,7 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         )
     fields, max_it = _parse_fit(scene.extra["fit"])
     check_model_parameters(fields, models, "fit.parameters")
+    compute = _parse_fit_compute(scene)
     tables = scene.extra["experiment"]
     if isinstance(tables, dict):
         tables = [tables]
@@ -374,7 +455,10 @@ def parse_calibration(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         raise InputError(
             f"{n_total} data points in all: need more than the {len(fields)} fitted parameters to estimate the noise level (or give a sigma column)"
         )
-    return Calibration(fields, start, tuple(experiments), scene.settings, max_it, source, models)
+    ensembles = _parse_ensembles(scene.extra["fit"], fields, start)
+    return Calibration(
+        fields, start, tuple(experiments), scene.settings, max_it, source, models, compute=compute, **ensembles
+    )
 
 
 def _parse_comparison(data: dict, *, base_dir, source) -> Calibration:
@@ -423,7 +507,19 @@ def _parse_comparison(data: dict, *, base_dir, source) -> Calibration:
             raise InputError(
                 f"[model.{key}]: {key!r} is not a model of fit.models ({', '.join(sorted(names))}); remove the table"
             )
-    common = {k: v for k, v in fit.items() if k == "max_iterations"}
+    common = {k: v for k, v in fit.items() if k in _COMMON_FIT_KEYS}
+    if isinstance(common.get("box"), dict):
+        fitted_somewhere = {
+            f
+            for a, x in pairs
+            for f in per_model.get(a, default_parameters(a, "azimuthal"))
+            + per_model.get(x, default_parameters(x, "axial"))
+        }
+        for k in common["box"]:
+            if canonical_parameter(k, "fit.box") not in fitted_somewhere:
+                raise InputError(
+                    f"fit.box.{k}: fitted by none of the pairs of fit.models; fitted: {', '.join(sorted(fitted_somewhere))}"
+                )
     cals = []
     for a, x in pairs:
         params = per_model.get(a, default_parameters(a, "azimuthal")) + per_model.get(x, default_parameters(x, "axial"))
@@ -436,6 +532,9 @@ def _parse_comparison(data: dict, *, base_dir, source) -> Calibration:
         check_model_parameters(params, models, f"fit.{a}.parameters" if a in per_model else where)
         sub = {k: v for k, v in data.items() if k not in ("fit", "model")}
         sub["fit"] = {"parameters": list(params), **common}
+        if "box" in common:  # the box of the parameters this pair fits
+            keep = {canonical_parameter(k, "fit.box") for k in common["box"]} & set(params)
+            sub["fit"]["box"] = {k: v for k, v in common["box"].items() if canonical_parameter(k) in keep}
         sub["model"] = {"azimuthal": a, "axial": x, **{n: copy.deepcopy(model[n]) for n in (a, x) if n in model}}
         try:
             cals.append(parse_calibration(sub, base_dir=base_dir, source=source))

@@ -185,7 +185,7 @@ def nested_tests(fits, rows) -> tuple[list[dict], list[str]]:
     return tests, notes
 
 
-def compare(calibration: Calibration, progress: bool | object = False) -> ComparisonResult:
+def compare(calibration: Calibration, progress: bool | object = False, cluster=None) -> ComparisonResult:
     """Fit every pair of ``calibration.comparison`` (from ``[fit] models``) and compare them.
 
     Raises ``InputError`` (naming the pair) if a pair's model cannot be solved at its starting
@@ -194,7 +194,7 @@ def compare(calibration: Calibration, progress: bool | object = False) -> Compar
     fits = []
     for c in cals:
         try:
-            fits.append(fit(c, progress=progress))
+            fits.append(fit(c, progress=progress, cluster=cluster))
         except InputError as err:
             raise InputError(f"model {label(c.models)}: {err}") from None
     rows = comparison_rows(fits)

@@ -14,6 +14,7 @@ import jaxdrum
 from jaxdrum import InputError, Inputs, speed_from_fraction
 
 from ._calibration import Calibration
+from ._ensemble import bootstrap, multistart, starts_report
 from ._models import model_names
 from ._objective import FEATURES, compiled_objective, mask, pack
 from ._optimise import OptimResult, least_squares
@@ -47,6 +48,12 @@ class FitResult:
         elapsed_s: wall time of the fit (s).
         lambda_bounded: when Lambda is only bounded by the data (``lambda_bounds``): the parameter
             whose error bar was withdrawn and the bound factor; else None.
+        starts: the multi-start (``[fit] starts``; ``_ensemble.starts_report``): its box, the
+            distinct minima found (parameters, loss, Delta chi^2 to the best, how many starts
+            reached each); None without one.
+        bootstrap: the bootstrap (``[fit] bootstrap``; ``_ensemble.bootstrap``): median, standard
+            deviation and 68 % / 95 % percentile intervals of each parameter (SI units) and of
+            each experiment's Lambda over the refits; None without one.
     """
 
     calibration: Calibration
@@ -77,6 +84,8 @@ class FitResult:
     lambda_bounded: dict | None = None
     inflection_distance: np.ndarray | None = None
     tier: np.ndarray | None = None
+    starts: dict | None = None
+    bootstrap: dict | None = None
 
     def __getitem__(self, name: str) -> float:
         """Fitted value of a parameter by field name or alias (SI units)."""
@@ -184,6 +193,8 @@ class FitResult:
             "condition_number": num(unc.condition_number),
             "loss_history": [num(v) for v in self.loss_history],
             "experiments": exps,
+            "starts": self.starts,
+            "bootstrap": self.bootstrap,
             "elapsed_s": self.elapsed_s,
         }
 
@@ -192,17 +203,31 @@ def _unconstrained_start(cal: Calibration) -> np.ndarray:
     return np.array([to_unconstrained(f, v) for f, v in zip(cal.parameters, cal.start)])
 
 
-def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
+def fit(calibration: Calibration, progress: bool | object = False, cluster=None) -> FitResult:
     """Fit ``calibration.parameters`` to every experiment's profile jointly (least squares).
+
+    With ``[fit] starts = N`` the fit is first run from N Sobol points of the parameter box as
+    well as from the starting guess (batched fits), and the reported fit is polished from the
+    best minimum; with ``[fit] bootstrap = B``, B refits on resampled residuals give percentile
+    intervals (``_ensemble``). Both run on ``cluster`` (a connected ``jaxdrum.Cluster``) if given,
+    else where ``calibration.compute`` says (in-process by default, on every local device).
 
     Args:
         calibration: from ``load_calibration`` or ``parse_calibration``.
         progress: True for a tqdm progress bar on stderr (shown when stderr is a terminal), a
             tqdm-like object, or False.
+        cluster: a connected ``jaxdrum.Cluster`` for the ensembles, or None.
 
     Returns:
-        ``FitResult``. Raises ``InputError`` if the model cannot be solved at the starting guess.
+        ``FitResult``. Raises ``InputError`` if the model cannot be solved at the starting guess
+        (with a multi-start: at every starting point).
     """
+    compute = calibration.compute
+    if cluster is None and (calibration.starts or calibration.bootstrap) and compute and not compute.in_process:
+        from jaxdrum._internal import connect
+
+        with connect(compute, quiet=progress is False) as connected:
+            return fit(calibration, progress, connected)
     t0 = time.perf_counter()
     cal = calibration
     fields = cal.parameters
@@ -219,8 +244,19 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
         bar.set_postfix_str("compiling the objective (cached after the first run)")
     elif progress not in (False, None):
         bar = progress
+    u0, ens, ens_bar = _unconstrained_start(cal), None, None
+    if (cal.starts or cal.bootstrap) and progress is True:
+        from tqdm.auto import tqdm
+
+        ens_bar = tqdm(desc="jaxdrum fit ensembles", unit="fit", leave=False, disable=None)
     try:
-        res: OptimResult = least_squares(evaluate, data, _unconstrained_start(cal), cal.max_iterations, progress=bar)
+        if cal.starts:
+            if ens_bar is not None:
+                ens_bar.total = cal.starts + 1 + cal.bootstrap
+            ens = multistart(cal, cluster, ens_bar)
+            if ens["best_u"] is not None:
+                u0 = ens["best_u"]
+        res: OptimResult = least_squares(evaluate, data, u0, cal.max_iterations, progress=bar)
     finally:
         if own_bar:
             bar.close()
@@ -259,6 +295,19 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
                 f"{'underestimates' if p_hi < p_lo else 'overestimates'} the scatter about the model, or the model does not fit; "
                 "standard errors assume the sigmas are right"
             )
+    starts_entry = boot_entry = None
+    try:
+        if ens is not None:
+            starts_entry, w = starts_report(cal, ens, ev.loss)
+            warnings += w
+        if cal.bootstrap:
+            if ens_bar is not None and ens_bar.total is None:
+                ens_bar.total = cal.bootstrap
+            boot_entry, w = bootstrap(cal, res.u, ev.out, cluster, ens_bar)
+            warnings += w
+    finally:
+        if ens_bar is not None:
+            ens_bar.close()
     residuals, az_residuals = _split_residuals(cal, r)
     bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc, lam, dlnlam_du)
     for i in bounded["flat"]:
@@ -290,6 +339,8 @@ def fit(calibration: Calibration, progress: bool | object = False) -> FitResult:
         lambda_bounded={"parameter": bounded["fields"][0], "lower_factor": bounded["lower_factor"]}
         if bounded["warning"]
         else None,
+        starts=starts_entry,
+        bootstrap=boot_entry,
         inflection_distance=feats[:, _F["inflection_distance"]],
         tier=feats[:, _F["tier"]].astype(int),
         loss=ev.loss,

@@ -8,6 +8,7 @@ them without a traceback and exits with status 2).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -26,6 +27,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", default="jaxdrum-fit", help="output directory (default: ./jaxdrum-fit)")
     p.add_argument("--no-figures", action="store_true", help="write fit.json only")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    from jaxdrum._internal import add_cluster_arguments
+
+    add_cluster_arguments(p, "the fits of an ensemble ([fit] starts, bootstrap)")
     p.set_defaults(func=_cmd_fit)
 
 
@@ -55,24 +59,63 @@ def summary(result) -> str:
         f"  loss = {result.loss:.6g}, {state} ({result.message}) after {result.iterations} iterations "
         f"({result.lbfgs_iterations} L-BFGS + {result.lm_iterations} Levenberg-Marquardt, {result.evaluations} evaluations)"
     )
+    lines += _ensemble_lines(result)
     for w in result.warnings:
         lines.append(f"  warning: {w}")
     return "\n".join(lines)
+
+
+def _ensemble_lines(result) -> list[str]:
+    """The multi-start's minima and the bootstrap's intervals, for the summary."""
+    from ._params import unit
+
+    lines = []
+    starts = getattr(result, "starts", None)
+    if starts:
+        lines.append(
+            f"  multi-start: {starts['n_starts']} starts, {starts['converged']} converged, "
+            f"{len(starts['minima'])} distinct minim{'um' if len(starts['minima']) == 1 else 'a'}:"
+        )
+        for m in starts["minima"][:5]:
+            vals = ", ".join(f"{f} = {p['value']:.6g}" for f, p in m["parameters"].items())
+            lines.append(
+                f"    loss {m['loss']:.6g} (Delta chi^2 {m['delta_chi2']:.3g}) from {m['starts']} starts: {vals}"
+            )
+    boot = getattr(result, "bootstrap", None)
+    if boot:
+        lines.append(f"  bootstrap: {boot['converged']} of {boot['n']} refits; 95 % percentile intervals:")
+        for f, q in boot["parameters"].items():
+            if q["median"] is not None:
+                lines.append(f"    {f}: [{q['p2.5']:.6g}, {q['p97.5']:.6g}] {unit(f)} (bootstrap sd {q['std']:.3g})")
+    return lines
 
 
 def _cmd_fit(args) -> int:
     import jaxdrum
 
     from ._calibration import load_calibration
-    from ._fit import fit
-    from ._output import write_fit
 
     cal = load_calibration(args.calibration)  # validates everything before any compile
     jaxdrum.enable_compilation_cache()
+    compute = cal.compute
+    if args.scheduler is not None or args.workers is not None:
+        compute = dataclasses.replace(compute, scheduler=args.scheduler, workers=args.workers)
+    if compute.in_process or not (cal.starts or cal.bootstrap):
+        return _cmd_fit_on(args, cal, None)
+    from jaxdrum._internal import connect
+
+    with connect(compute, quiet=args.quiet) as cluster:
+        return _cmd_fit_on(args, cal, cluster)
+
+
+def _cmd_fit_on(args, cal, cluster) -> int:
+    from ._fit import fit
+    from ._output import write_fit
+
     if cal.comparison:
-        return _cmd_compare(args, cal)
+        return _cmd_compare(args, cal, cluster)
     t0 = time.perf_counter()
-    result = fit(cal, progress=not args.quiet)
+    result = fit(cal, progress=not args.quiet, cluster=cluster)
     t1 = time.perf_counter()
     files = write_fit(result, args.out, figures=not args.no_figures)
     if not args.quiet:
@@ -89,13 +132,13 @@ def _cmd_fit(args) -> int:
     return 0
 
 
-def _cmd_compare(args, cal) -> int:
+def _cmd_compare(args, cal, cluster=None) -> int:
     """``[fit] models``: fit every pair, print each fit and the comparison table, write all."""
     from ._comparison import compare, comparison_table
     from ._output import write_comparison
 
     t0 = time.perf_counter()
-    result = compare(cal, progress=not args.quiet)
+    result = compare(cal, progress=not args.quiet, cluster=cluster)
     t1 = time.perf_counter()
     files = write_comparison(result, args.out, figures=not args.no_figures)
     if not args.quiet:

@@ -100,17 +100,16 @@ def _vmapped(effects, sensitivities, settings, n_z, models):
     )
 
 
-@functools.cache
-def _program(effects, sensitivities, settings, n_z, models, lanes: int, n_devices: int):
-    """jit(vmap(simulate)) of ``lanes`` lanes per device, ``shard_map``-ped over the batch axis of
-    ``n_devices`` local devices (inputs of (lanes * n_devices,) arrays). Each device runs the same
-    ``lanes``-lane program, loaded from the store of exported programs (``jaxdrum._exported``)
-    where a warm process finds it."""
-    vmapped = _vmapped(effects, sensitivities, settings, n_z, models)
-    spec = {f: jax.ShapeDtypeStruct((lanes,), np.float64) for f in INPUT_FIELDS}
-    fn = load_or_export(
-        lambda d: vmapped(Inputs(**d)), spec, "simulate", effects, sensitivities, settings, n_z, models, lanes
-    )
+def lane_program(fn, spec, key_parts: tuple, n_devices: int):
+    """``fn`` (a function of one pytree argument whose leaves have a leading lane axis, shaped
+    like ``spec``: ``jax.ShapeDtypeStruct`` leaves for *one* device's lanes) as a jitted program
+    over ``n_devices`` times as many lanes, ``shard_map``-ped over the lane axis of the first
+    ``n_devices`` local devices, each device running the same program on its own lanes. The
+    program is loaded from the store of exported programs under ``key_parts`` (the static
+    options and shapes; ``jaxdrum._exported``) where a warm process finds it, else exported
+    (and stored). Every device runs the one-device program, so a lane's bits do not depend on
+    ``n_devices``. Shared by the driver and by ``fitting``'s ensembles."""
+    fn = load_or_export(fn, spec, *key_parts)
     if n_devices == 1:
         return jax.jit(fn)
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -119,6 +118,16 @@ def _program(effects, sensitivities, settings, n_z, models, lanes: int, n_device
     part = PartitionSpec("batch")
     sharded = jax.shard_map(fn, mesh=mesh, in_specs=part, out_specs=part, check_vma=False)
     return jax.jit(sharded, in_shardings=NamedSharding(mesh, part), out_shardings=NamedSharding(mesh, part))
+
+
+@functools.cache
+def _program(effects, sensitivities, settings, n_z, models, lanes: int, n_devices: int):
+    """jit(vmap(simulate)) of ``lanes`` lanes per device, ``shard_map``-ped over the batch axis of
+    ``n_devices`` local devices (inputs of (lanes * n_devices,) arrays; ``lane_program``)."""
+    vmapped = _vmapped(effects, sensitivities, settings, n_z, models)
+    spec = {f: jax.ShapeDtypeStruct((lanes,), np.float64) for f in INPUT_FIELDS}
+    key = ("simulate", effects, sensitivities, settings, n_z, models, lanes)
+    return lane_program(lambda d: vmapped(Inputs(**d)), spec, key, n_devices)
 
 
 def _run_groups(program_for, arrays: dict, lanes: int) -> dict:

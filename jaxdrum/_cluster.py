@@ -103,6 +103,24 @@ def scene_compute(scene, scheduler: str | None = None, workers: int | None = Non
     return compute
 
 
+def add_cluster_arguments(parser, what: str = "each chunk") -> None:
+    """--scheduler / --workers / --devices of a command whose batches run on a Dask cluster
+    (``jaxdrum run``, ``sensitivity``, ``fit``)."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run on a running Dask scheduler (tcp://host:8786)")
+    where.add_argument(
+        "--workers", type=int, metavar="N", help="run on a local Dask cluster of N worker processes (1 thread each)"
+    )
+    parser.add_argument(
+        "--devices",
+        type=int,
+        metavar="N",
+        default=None,
+        help=f"XLA host devices to split this machine's CPU into, {what} sharded over them "
+        "(default: one per core, or $JAXDRUM_DEVICES)",
+    )
+
+
 # --------------------------------------------------------------------------- the task
 @dataclasses.dataclass(frozen=True)
 class Program:
@@ -263,8 +281,6 @@ class Cluster:
         ``(index, NumPy output pytree)`` as chunks finish (any order). At most
         ``WINDOW_PER_THREAD`` chunks per worker thread are in flight; ``chunks`` is consumed lazily.
         ``chunk`` (lanes per chunk) lets the program be exported once here (``export_program``)."""
-        import distributed
-
         cache_dir = cache_dir_for_workers()
         token = uuid.uuid4().hex[:12]
         exported = export_program(program, chunk) if chunk is not None else None
@@ -280,19 +296,45 @@ class Cluster:
             import pickle
 
             digest, payload = f"program-{hashlib.sha256(pickle.dumps(program)).hexdigest()[:16]}", program
+        tasks = ((c, (digest, payload, cache_dir, dict(arrays))) for c, arrays in chunks)
+        try:
+            yield from self.map_tasks(_evaluate_chunk, tasks, n_chunks, progress, desc, name="chunk")
+        finally:
+            if not isinstance(payload, Program):
+                payload.release()
+
+    def map_tasks(
+        self,
+        fn: Callable,
+        tasks: Iterable[tuple[int, tuple]],
+        n_tasks: int,
+        progress: bool | None = None,
+        desc: str = "",
+        name: str | None = None,
+    ) -> Iterator[tuple[int, Any]]:
+        """Evaluate ``fn(*args)`` for each ``(index, args)`` of ``tasks`` on the cluster; yield
+        ``(index, result)`` as tasks finish (any order). ``fn`` must be a pure, module-level
+        (picklable) function: a task whose worker is lost is run again elsewhere (Dask reschedules
+        it; ``retries=2`` re-runs one that raised), so it may run more than once, and its result
+        is used once. At most ``WINDOW_PER_THREAD`` tasks per worker thread are in flight;
+        ``tasks`` is consumed lazily. A tqdm bar over finished tasks is shown when ``progress``
+        (default: more than 4 tasks). ``args`` may hold Dask futures (resolved on the worker).
+        ``name`` names the tasks on the dashboard (``jaxdrum-<name>-...``; default: ``fn``'s)."""
+        import distributed
+
+        token = uuid.uuid4().hex[:12]
+        name = name or getattr(fn, "__name__", "task").strip("_")
         window = max(2, WINDOW_PER_THREAD * self.n_threads)
-        source = iter(chunks)
+        source = iter(tasks)
         index_of: dict[str, int] = {}
         done = distributed.as_completed(loop=self.client.loop)
 
         def submit_next() -> bool:
             try:
-                c, arrays = next(source)
+                c, args = next(source)
             except StopIteration:
                 return False
-            fut = self.client.submit(
-                _evaluate_chunk, digest, payload, cache_dir, dict(arrays), key=f"jaxdrum-chunk-{token}-{c}", retries=2
-            )
+            fut = self.client.submit(fn, *args, key=f"jaxdrum-{name}-{token}-{c}", retries=2)
             index_of[fut.key] = c
             done.add(fut)
             return True
@@ -301,10 +343,10 @@ class Cluster:
             if not submit_next():
                 break
         bar = None
-        if progress if progress is not None else n_chunks > 4:
+        if progress if progress is not None else n_tasks > 4:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=n_chunks, desc=desc, unit="chunk")
+            bar = tqdm(total=n_tasks, desc=desc, unit=name)
         try:
             for fut in done:
                 out = fut.result()
@@ -319,8 +361,6 @@ class Cluster:
                 bar.close()
             for fut in list(done.futures):
                 fut.cancel()
-            if not isinstance(payload, Program):
-                payload.release()
 
 
 def run_batched_on(

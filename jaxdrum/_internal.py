@@ -12,10 +12,20 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 - ``atomic_output_dir``, ``save_figures``: output directories written whole or not at all.
 - ``INPUT_UNITS``, ``OUTPUT_UNITS``, ``spelled``: the one table of units (``jaxdrum/_units.py``).
 - ``extract_surfaces``: DEM particle snapshots to free-surface profiles (the DEM data scripts).
+- ``Compute``, ``parse_compute``, ``connect``: the ``[compute]`` table and ``--scheduler`` /
+  ``--workers`` (a connected ``jaxdrum.Cluster``, whose ``map_tasks`` runs ``fitting``'s
+  ensembles), as ``jaxdrum run`` reads them; ``cache_dir_for_workers``: the compilation cache a
+  task names.
+- ``lane_program``: a function of lane-batched arrays, exported once and ``shard_map``-ped over
+  the local devices (the driver's programs and ``fitting``'s ensembles).
+- ``add_cluster_arguments``: the command lines' ``--scheduler`` / ``--workers`` / ``--devices``
+  (``jaxdrum``'s ``main`` sets the devices up before any command runs).
 """
 
 from __future__ import annotations
 
+from ._batch import lane_program
+from ._cluster import Compute, add_cluster_arguments, cache_dir_for_workers, connect, parse_compute
 from ._dem import extract_surfaces
 from ._errors import closest, did_you_mean
 from ._output import atomic_output_dir, save_figures
@@ -24,14 +34,20 @@ from ._units import INPUT_UNITS, OUTPUT_UNITS, spelled
 from ._validate import SCENE_KEY
 
 __all__ = [
+    "Compute",
     "INPUT_KEYS",
     "INPUT_UNITS",
     "OUTPUT_UNITS",
     "SCENE_KEY",
+    "add_cluster_arguments",
     "atomic_output_dir",
+    "cache_dir_for_workers",
     "closest",
+    "connect",
     "did_you_mean",
     "extract_surfaces",
+    "lane_program",
+    "parse_compute",
     "read_toml",
     "save_figures",
     "spelled",

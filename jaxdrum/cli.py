@@ -142,24 +142,9 @@ def _cmd_sensitivity(args) -> int:
     return 0
 
 
-def _cluster_arguments(parser) -> None:
-    """--scheduler / --workers: run the chunks on a Dask cluster (``jaxdrum._cluster``)."""
-    where = parser.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS", help="run on a running Dask scheduler (tcp://host:8786)")
-    where.add_argument(
-        "--workers", type=int, metavar="N", help="run on a local Dask cluster of N worker processes (1 thread each)"
-    )
-    parser.add_argument(
-        "--devices",
-        type=int,
-        metavar="N",
-        default=None,
-        help="XLA host devices to split this machine's CPU into, each chunk sharded over them "
-        "(default: one per core, or $JAXDRUM_DEVICES)",
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from ._cluster import add_cluster_arguments
+
     parser = argparse.ArgumentParser(
         prog="jaxdrum",
         description="Free surface of granular beds in rotating drums (Zik model, axial profile Eq. [2]).",
@@ -177,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(see benchmarks/results/work_precision.md)",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
-    _cluster_arguments(run)
+    add_cluster_arguments(run)
     run.add_argument(
         "--stream", action="store_true", help="write results chunk by chunk to results.zarr (default above 10^6 cases)"
     )
@@ -192,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     sens.add_argument("--out", default="jaxdrum-sensitivity", help="output directory (default: ./jaxdrum-sensitivity)")
     sens.add_argument("--no-figures", action="store_true", help="write no bar chart")
     sens.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
-    _cluster_arguments(sens)
+    add_cluster_arguments(sens)
     sens.set_defaults(func=_cmd_sensitivity)
     from ._dem_cli import register as register_dem
 

@@ -22,6 +22,7 @@ from scipy import integrate, optimize
 
 import fitting
 import jaxdrum
+from fitting import _ensemble
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -195,6 +196,43 @@ def test_nearly_flat_surface_says_lambda_is_only_bounded(example):
 
     text = summary(r)
     assert "only bounded by the data" in text and "±" not in text.splitlines()[0]  # eta: no error bar
+
+
+def test_bootstrap_moves_cross_section_points_along_the_normal(example, example_fit):
+    """A resampled cross-section point lies on the normal of the fitted surface through its
+    measured point, at a signed distance that is one of its profile's leverage-modified, centred
+    residuals (times its sigma; Davison & Hinkley 1997, Algorithm 6.1). The leverages here are
+    computed independently, from a QR factorisation of the Jacobian."""
+    cal, u = example, example_fit.u
+    data0 = fitting.pack(cal)
+    out = fitting.compiled_objective(cal.parameters, cal.settings, cal.models)(u, data0)
+    out = {k: np.asarray(v) for k, v in out.items()}
+    data = _ensemble.bootstrap_data(cal, u, out, 3, seed=4)
+    prog = _ensemble._curves_program(cal.parameters, cal.settings, cal.models)
+    curves = np.asarray(prog(out["features"], u, data0))
+    E, N = data0.y.shape
+    M = data0.az_xy.shape[1]
+    m = fitting._objective.mask(cal)
+    q, _ = np.linalg.qr(out["J"][m])
+    h = np.zeros(m.size)
+    h[m] = np.sum(q * q, axis=1)
+    r_az = out["r"][E * N :].reshape(E, M)
+    h_az = h[E * N :].reshape(E, M)
+    for i, e in enumerate(cal.experiments):
+        n = e.azimuthal.n
+        R = float(e.inputs.radius)
+        sw = data0.az_sqrt_w[i, :n]
+        before = np.asarray(jaxdrum.curve_distance(data0.az_xy[i, :n], curves[i]))
+        np.testing.assert_allclose(before * sw, r_az[i, :n], atol=1e-9)
+        pool = r_az[i, :n] / np.sqrt(1.0 - h_az[i, :n])
+        pool = pool - pool.mean()
+        for b in range(3):
+            after = np.asarray(jaxdrum.curve_distance(data.az_xy[b, i, :n], curves[i]))
+            moved = data.az_xy[b, i, :n] - data0.az_xy[i, :n]
+            # moved along the normal: the distance changed by the length of the move
+            np.testing.assert_allclose(np.abs(after - before), np.linalg.norm(moved, axis=1), atol=1e-9 * R)
+            gap = np.min(np.abs(after[:, None] * sw[:, None] - pool[None, :]), axis=1)
+            assert np.max(gap) < 1e-6, np.max(gap)  # in units of sigma
 
 
 @pytest.fixture(scope="module")
