@@ -9,15 +9,18 @@ Run from the repository root (one command; ~10-15 min on a loaded 2-core machine
 
 It writes ``benchmarks/results/cluster.md``. The scene is Table I with only the ``azimuthal``
 effect (the surface solve, which is what costs), speed 1-85 % of critical and fill 0.1-0.8 on a
-grid, default accuracy. Timings are of warm programs (each worker's first chunk, which loads the
-program, is timed apart); the machine's load average is printed beside them, since other
-processes share the two cores.
+grid, default accuracy, through the batched driver (``jaxdrum.batched_simulator``, what
+``jaxdrum run`` uses) in-process (sharded over the host devices, one per core) and on the
+cluster. Timings are of warm programs (each worker's first chunks, which load the program, are
+timed apart); the machine's load average is printed beside them, since other processes share
+the two cores.
 
-Per-chunk overhead: the same sweep at chunk sizes 256 and 2048 on the cluster and in-process;
-with T = n_chunks * (o + c * t) / W for W workers, chunk size c and per-case cost t, the two chunk
-sizes give o (the cluster's overhead per task: serialisation, scheduler round trip, transfer) and
-t. Peak memory: each streamed sweep runs in a subprocess of its own (``--memory N``), which
-reports its peak resident set (``VmHWM``).
+Per-task overhead: 400 tasks of 8 cases each (about 1 ms of work), on the cluster and in-process.
+Chunk sizes: the in-process default (256 cases per device) and the cluster's default
+(``jaxdrum._cluster.CLUSTER_CHUNK``), which runs the same 256-lane programs (bit-identical).
+Calibration ensembles: 64 bootstrap refits of the shipped two-profile example (``fitting``), in
+process and on the cluster. Peak memory: each streamed sweep runs in a subprocess of its own
+(``--memory N``), which reports its peak resident set (``VmHWM``).
 """
 
 from __future__ import annotations
@@ -101,15 +104,28 @@ def main() -> None:
     parser.add_argument("--memory", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--keep-rows", action="store_true", help="reuse the chunk-size rows of cluster.json")
     parser.add_argument("--keep-memory", action="store_true", help="reuse the memory rows of cluster.json")
+    parser.add_argument("--report", action="store_true", help="only write cluster.md again from cluster.json")
     args = parser.parse_args()
+    if args.report:
+        saved = json.loads((ROOT / "benchmarks" / "results" / "cluster.json").read_text())
+        rows = {int(k): v for k, v in saved["rows"].items()}
+        load = saved["load"]
+        _report(
+            rows, saved["overhead"], saved["ensembles"], saved["mem"], load, saved.get("load_end", load), args.quick
+        )
+        return
     if args.memory is not None:
         _memory(args.memory)
         return
     import numpy as np
 
     import jaxdrum
-    from jaxdrum._cluster import Cluster, Program, run_batched_on
-    from jaxdrum._model import compiled_simulator
+
+    jaxdrum.use_host_devices()
+    import jax
+
+    from jaxdrum._batch import batched_simulator
+    from jaxdrum._cluster import CLUSTER_CHUNK, Cluster, Program, run_batched_on
     from jaxdrum._sweep import run_batched
 
     jaxdrum.enable_compilation_cache()
@@ -121,20 +137,26 @@ def main() -> None:
     old = json.loads(saved.read_text()) if saved.exists() else {}
     if args.keep_rows:  # (the chunk-size rows of an earlier run)
         rows, load = {int(k): v for k, v in old["rows"].items()}, old["load"]
-    for chunk in () if args.keep_rows else (256, 2048):
+    default_chunk = 256 * jax.local_device_count()
+    reference = None
+    for chunk in () if args.keep_rows else (default_chunk, CLUSTER_CHUNK):
         scene = _scene(n, chunk)
         inputs = scene.inputs()
-        fn_args = (scene.effects, scene.sensitivities, scene.settings, scene.axial_points, True)
-        fn = compiled_simulator(*fn_args)
-        warm = jaxdrum.Inputs(**{f: np.asarray(getattr(inputs, f))[:chunk] for f in jaxdrum.INPUT_FIELDS})
-        t_compile, _ = _timed(lambda: jax_block(fn(warm)))
+        fn_args = (scene.effects, scene.sensitivities, scene.settings, scene.axial_points, True, scene.models)
+        fn_args += (jax.local_device_count(),)
+        fn = batched_simulator(*fn_args)
+        warm = jaxdrum.Inputs(**{f: np.asarray(getattr(inputs, f))[:default_chunk] for f in jaxdrum.INPUT_FIELDS})
+        t_compile, _ = _timed(lambda: fn(warm))
         t_in, ref = _timed(lambda: run_batched(fn, inputs, chunk, progress=False))
+        reference = ref if reference is None else reference
         with Cluster(workers=2) as cluster:
-            program = Program(compiled_simulator, fn_args)
-            small = jaxdrum.Inputs(**{f: np.asarray(getattr(inputs, f))[: 4 * chunk] for f in jaxdrum.INPUT_FIELDS})
+            program = Program(batched_simulator, fn_args)
+            small = jaxdrum.Inputs(**{f: np.asarray(getattr(inputs, f))[: 2 * chunk] for f in jaxdrum.INPUT_FIELDS})
             t_load, _ = _timed(lambda: run_batched_on(cluster, program, small, chunk, progress=False))
             t_cl, got = _timed(lambda: run_batched_on(cluster, program, inputs, chunk, progress=False))
-        same = all(np.asarray(a).tobytes() == np.asarray(b).tobytes() for a, b in zip(jax_leaves(ref), jax_leaves(got)))
+        same = all(
+            np.asarray(a).tobytes() == np.asarray(b).tobytes() for a, b in zip(jax_leaves(reference), jax_leaves(got))
+        )
         rows[chunk] = {
             "n": scene.n_cases,
             "chunks": -(-scene.n_cases // chunk),
@@ -145,20 +167,22 @@ def main() -> None:
             "identical": same,
         }
         print(chunk, rows[chunk], flush=True)
-    # overhead per task, directly: 8-lane chunks (about 2 ms of work each), many of them
+    # overhead per task, directly: 8-lane chunks (about 1 ms of work each), many of them
     tiny = _scene(16, 8)
-    fn_args = (tiny.effects, tiny.sensitivities, tiny.settings, tiny.axial_points, True)
-    fn = compiled_simulator(*fn_args)
+    fn_args = (tiny.effects, tiny.sensitivities, tiny.settings, tiny.axial_points, True, tiny.models, 1)
+    fn = batched_simulator(*fn_args)
     many = jaxdrum.Inputs(
         **{f: np.resize(np.asarray(getattr(tiny.inputs(), f)), 8 * 400) for f in jaxdrum.INPUT_FIELDS}
     )
     run_batched(fn, many, 8, progress=False)
     t_tiny_in, _ = _timed(lambda: run_batched(fn, many, 8, progress=False))
     with Cluster(workers=2) as cluster:
-        program = Program(compiled_simulator, fn_args)
+        program = Program(batched_simulator, fn_args)
         run_batched_on(cluster, program, many, 8, progress=False)  # load the program on both workers
         t_tiny_cl, _ = _timed(lambda: run_batched_on(cluster, program, many, 8, progress=False))
     overhead = {"chunks": 400, "inprocess_s": t_tiny_in, "cluster_s": t_tiny_cl}
+    ensembles = _ensembles()
+    print(ensembles, flush=True)
     # the streaming client's own cost per case: one block of 65,536 cases (real outputs, tiled)
     # turned into a Dataset and written to a Zarr store
     from jaxdrum._stream import _block_dataset, _create_store, _write_block
@@ -183,8 +207,47 @@ def main() -> None:
         )
         mem.append(json.loads(res.stdout.strip().splitlines()[-1]))
         print(mem[-1], flush=True)
-    saved.write_text(json.dumps({"rows": rows, "overhead": overhead, "mem": mem, "load": load}, indent=1))
-    _report(rows, overhead, mem, load, os.getloadavg(), args.quick)
+    saved.write_text(
+        json.dumps(
+            {
+                "rows": rows,
+                "overhead": overhead,
+                "ensembles": ensembles,
+                "mem": mem,
+                "load": load,
+                "load_end": os.getloadavg(),
+            },
+            indent=1,
+        )
+    )
+    _report(rows, overhead, ensembles, mem, load, os.getloadavg(), args.quick)
+
+
+def _ensembles() -> dict:
+    """64 bootstrap refits of the shipped example calibration, in-process and on 2 workers (each
+    timed warm: after a first run that compiles or loads the programs)."""
+    import dataclasses
+
+    import fitting
+    from jaxdrum import Cluster
+
+    cal = fitting.load_calibration(ROOT / "fitting" / "data" / "example_calibration.toml")
+    cal = dataclasses.replace(cal, bootstrap=64)
+    t_first, _ = _timed(lambda: fitting.fit(cal))
+    t_in, a = _timed(lambda: fitting.fit(cal))
+    with Cluster(workers=2) as cluster:
+        t_load, _ = _timed(lambda: fitting.fit(cal, cluster=cluster))
+        t_cl, b = _timed(lambda: fitting.fit(cal, cluster=cluster))
+    t_single, _ = _timed(lambda: fitting.fit(dataclasses.replace(cal, bootstrap=0)))
+    return {
+        "refits": 64,
+        "first_s": t_first,
+        "inprocess_s": t_in,
+        "cluster_first_s": t_load,
+        "cluster_s": t_cl,
+        "single_fit_s": t_single,
+        "identical": a.bootstrap == b.bootstrap,
+    }
 
 
 def jax_block(x):
@@ -205,10 +268,12 @@ def jax_leaves(x):
     return jax.tree_util.tree_leaves(x)
 
 
-def _report(rows, overhead, mem, load0, load1, quick) -> None:
-    b = rows[2048]
-    t_in = b["inprocess_s"] / b["n"]  # per case, in-process, chunk 2048
-    t_w = 2 * b["cluster_s"] / b["n"]  # per case per worker on the cluster, chunk 2048 (overhead included)
+def _report(rows, overhead, ensembles, mem, load0, load1, quick) -> None:
+    from jaxdrum._cluster import CLUSTER_CHUNK
+
+    big = CLUSTER_CHUNK
+    b = rows[big]
+    t_w = 2 * b["cluster_s"] / b["n"]  # per case per worker on the cluster, default task (overhead included)
     # round trip per task: each of the 2 workers is busy 2 T / n_chunks per chunk; minus the work
     o_cl = (2 * overhead["cluster_s"] - overhead["inprocess_s"]) / overhead["chunks"]
     client_per_case = overhead["client_per_case_s"]  # streaming's own cost per case (inputs, Dataset, write)
@@ -217,10 +282,12 @@ def _report(rows, overhead, mem, load0, load1, quick) -> None:
         "",
         f"`python benchmarks/cluster.py{' --quick' if quick else ''}` on a 2-core machine shared with other jobs "
         f"(load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end). Table I, only the azimuthal effect, "
-        "speed 1-85 % of critical x fill 0.1-0.8 grid, default accuracy; a local Dask cluster of 2 worker "
-        "processes (1 thread each) against the in-process loop, warm programs.",
+        "speed 1-85 % of critical x fill 0.1-0.8 grid, default accuracy, through the batched driver; a local "
+        "Dask cluster of 2 worker processes (1 thread, 1 device each) against the in-process run (one host "
+        "device per core), warm programs.",
         "",
-        "| chunk size | cases | chunks | in-process (s) | cases/s | 2 workers (s) | cases/s | speed-up | first 4 chunks on the cluster (s: both workers compile the exported program, cold cache) | bit-identical |",
+        "| chunk size | cases | chunks | in-process (s) | cases/s | 2 workers (s) | cases/s | speed-up | "
+        "first 2 chunks on the cluster (s: both workers load the exported programs) | bit-identical to in-process default |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c, r in rows.items():
@@ -229,6 +296,8 @@ def _report(rows, overhead, mem, load0, load1, quick) -> None:
             f"{r['cluster_s']:.2f} | {r['n'] / r['cluster_s']:.0f} | {r['inprocess_s'] / r['cluster_s']:.2f} | "
             f"{r['first_chunks_s']:.2f} | {r['identical']} |"
         )
+    small = min(rows)
+    t_small = rows[small]["inprocess_s"] / rows[small]["n"]
     lines += [
         "",
         f"Overhead per task, measured directly with 400 chunks of 8 cases (about "
@@ -236,15 +305,28 @@ def _report(rows, overhead, mem, load0, load1, quick) -> None:
         f"{overhead['cluster_s']:.2f} s, so each chunk occupied a worker for "
         f"{2 * overhead['cluster_s'] / overhead['chunks'] * 1e3:.1f} ms, i.e. o = {o_cl * 1e3:.1f} ms of "
         "overhead per task (serialisation, scheduler round trip, transfer, on this loaded machine; the window of "
-        "4 chunks per worker thread hides part of the latency). Per case, chunk 2048: "
-        f"{t_in * 1e6:.0f} us in-process, {t_w * 1e6:.0f} us per worker on the cluster. Larger chunks amortise o, "
-        "but a chunk with one hard lane runs its fallback tier for all its lanes (the in-process cost per case "
-        "rises from chunk 256 to 2048 above), so the default stays the scene's `[simulate] chunk_size` (256); "
-        f"at o = {o_cl * 1e3:.0f} ms a chunk of 256 cases ({256 * t_in * 1e3:.0f} ms of work) loses "
-        f"{100 * o_cl / (o_cl + 256 * t_in):.0f} % and one of 2048 {100 * o_cl / (o_cl + 2048 * t_in):.0f} %: give "
-        "large sweeps `[compute] chunk_size = 2048` (results are the same bits only at equal chunk size). "
-        "Two workers cannot be twice one in-process loop here: the two cores are shared with other jobs, "
-        "and the in-process XLA already uses both cores for part of its work.",
+        f"4 chunks per worker thread hides part of the latency). Per case: {t_small * 1e6:.0f} us in-process at "
+        f"chunk {small} (both cores), {t_w * 1e6:.0f} us per worker on the cluster at chunk {big}. "
+        f"With o = {o_cl * 1e3:.0f} ms against about {t_w * 1e6:.0f} us of work per case and worker, a task of "
+        f"{small} cases loses {100 * o_cl / (o_cl + small * t_w):.0f} % of its time to the overhead and one of "
+        f"{big} {100 * o_cl / (o_cl + big * t_w):.0f} %: the cluster's default task is {big} cases "
+        "(`CLUSTER_CHUNK`; `[compute] chunk_size` overrides it). With the driver a hard lane no longer costs "
+        "its chunk (it is re-solved alone), so nothing argues for small tasks, and a task of more than 256 cases "
+        "per device runs as 256-lane programs, the in-process ones: the results stay bit-identical (last column). "
+        "Two workers cannot be twice the in-process run here: the in-process run already uses both cores (one "
+        "host device each).",
+        "",
+        "## Calibration ensembles",
+        "",
+        f"{ensembles['refits']} bootstrap refits of the shipped two-profile example (`fitting/data/"
+        "example_calibration.toml`, eta and mu; 8 fits per task), warm: in-process "
+        f"{ensembles['inprocess_s']:.2f} s, on the 2 workers {ensembles['cluster_s']:.2f} s (their first run, "
+        f"loading the exported lane program: {ensembles['cluster_first_s']:.1f} s), bit-identical: "
+        f"{ensembles['identical']}; the fit itself (L-BFGS + Levenberg-Marquardt polish, no ensemble) "
+        f"{ensembles['single_fit_s']:.2f} s; the first ensemble run in a process (trace and compile, or load, of the "
+        f"lane program) {ensembles['first_s']:.1f} s. A refit costs milliseconds: an ensemble of this size is "
+        "bound by the compile and by the per-task overhead, and pays on a cluster only for calibrations whose "
+        "objective is expensive (many experiments, cross-sections) or for thousands of refits.",
         "",
         "## Streamed sweeps: peak memory",
         "",
@@ -258,26 +340,26 @@ def _report(rows, overhead, mem, load0, load1, quick) -> None:
         )
     lines += [
         "",
-        "In-process, chunk 2048, blocks of 65,536 cases; the peak resident set is the process's whole "
+        "In-process, chunk 2048 (256-lane programs), blocks of 65,536 cases; the peak resident set is the process's whole "
         "(JAX, XLA and the compiled program included).",
         "",
         "## Projection: 10^8 cases",
         "",
-        f"Assumptions: each worker is one core like these, at the in-process cost per case measured above "
-        f"(t = {t_in * 1e6:.0f} us at chunk 2048, under load, so a quiet core is faster); chunks of 2048 cases "
-        "(48,829 tasks); the overhead o per task as measured above, paid by each worker in parallel; the Dask scheduler spends about 1 ms on "
+        f"Assumptions: each worker is one core like these, at the cluster's cost per case and worker measured above "
+        f"(t = {t_w * 1e6:.0f} us per case and worker at the default task of {big} cases, overhead included, "
+        f"under load, so a quiet core is faster); tasks of {big} cases ({1e8 / big:,.0f} tasks); the overhead o per task as measured above, paid by each worker in parallel; the Dask scheduler spends about 1 ms on "
         'each task (distributed\'s documentation: "each task suffers about 1ms of overhead"), serially; one client writes the Zarr '
         f"store at {client_per_case * 1e6:.1f} us per case (measured: one block of 65,536 cases made into a "
         "Dataset and written), serially, so it caps the rate unless the store is written by the workers); every worker loads the "
-        "exported program once (first-chunk time above, in parallel). Compute cost: 10^8 t / W + o x tasks / W.",
+        "exported program once (first-chunk time above, in parallel). Compute cost: 10^8 t / W.",
         "",
         "| workers | compute (h) | scheduler (h) | client writes (h) | expected (h) | bound by |",
         "|---|---|---|---|---|---|",
     ]
-    n_big, chunk = 1e8, 2048
-    tasks = n_big / chunk
+    n_big = 1e8
+    tasks = n_big / big
     for w in (10, 100, 1000):
-        compute = (n_big * t_in + tasks * o_cl) / w / 3600
+        compute = n_big * t_w / w / 3600
         sched = tasks * 1e-3 / 3600
         client = n_big * max(client_per_case, 0.0) / 3600
         total = max(compute, sched, client) + b["first_chunks_s"] / 3600

@@ -10,8 +10,10 @@ with its Gauss-Newton standard error, the fitted Lambda of each experiment, and 
 when the data cannot identify a parameter. The surface models are the calibration file's
 (``[model]``, a ``jaxdrum.Models``; default Zik + Eq. [2]); ``[fit] models = [...]`` fits several
 pairs to the same data and ``compare`` ranks them (AIC, BIC, Akaike weights, likelihood-ratio
-tests of nested pairs: ``_compare``). ``jaxdrum fit CALIB.toml`` runs it from the command
-line. jaxdrum itself never imports this package.
+tests of nested pairs: ``_compare``). ``[fit] starts = N`` and ``[fit] bootstrap = B`` add a
+Sobol multi-start (distinct minima) and a residual bootstrap (percentile intervals), run as
+batched, vmapped fits in-process or on a Dask cluster (``_ensemble``). ``jaxdrum fit CALIB.toml``
+runs it from the command line. jaxdrum itself never imports this package.
 
 The public names below are imported on first use, so that loading the ``jaxdrum fit`` command
 (``fitting.cli``) keeps ``jaxdrum --help`` and ``jaxdrum run`` fast.

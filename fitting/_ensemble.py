@@ -54,7 +54,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxdrum
-from jaxdrum._internal import cache_dir_for_workers, lane_program
+from jaxdrum._internal import cache_dir_for_workers, lane_program, worker_setup
 
 from ._objective import FEATURES, _evaluate, experiment_inputs, mask, model_curves, pack
 from ._optimise import LM_GTOL, LM_XTOL, RCOND
@@ -195,10 +195,12 @@ def _numpy(out) -> dict:
     return {k: np.array(v) for k, v in jax.device_get(out).items()}
 
 
-def _fit_chunks(program, U: np.ndarray, data, max_iterations: int, progress=None) -> dict:
+def _fit_chunks(program, U: np.ndarray, data, max_iterations: int, progress=None, n_fits: int | None = None) -> dict:
     """Fit the lanes of ``U`` (a multiple of ``ENSEMBLE_LANES`` rows) to their ``data`` lanes,
     one chunk of ``ENSEMBLE_LANES`` after another through the one-chunk ``program``. Returns the
-    concatenated ``_LaneLM.result``."""
+    concatenated ``_LaneLM.result``. ``progress`` (a tqdm-like bar) counts the first ``n_fits``
+    lanes (default all; the rest is padding)."""
+    n_fits = U.shape[0] if n_fits is None else n_fits
     results: list[dict] = []
     for lo in range(0, U.shape[0], ENSEMBLE_LANES):
         rows = slice(lo, lo + ENSEMBLE_LANES)
@@ -211,18 +213,14 @@ def _fit_chunks(program, U: np.ndarray, data, max_iterations: int, progress=None
             lm.accept(_numpy(program((trial, sub))))
         results.append(lm.result())
         if progress is not None:
-            progress.update(ENSEMBLE_LANES)
+            progress.update(max(0, min(ENSEMBLE_LANES, n_fits - lo)))
     return {k: np.concatenate([r[k] for r in results]) for k in results[0]}
 
 
 def _fit_task(fields, settings, models, U, data, max_iterations: int, cache_dir) -> dict:
     """One Dask task: ``ENSEMBLE_LANES`` fits (one chunk) on a worker, which builds the lane
     program once (from the exported-program store the client wrote, where it can see it)."""
-    if cache_dir is not None:
-        try:
-            jaxdrum.enable_compilation_cache(cache_dir)
-        except OSError:  # a remote worker without that directory
-            jaxdrum.enable_compilation_cache()
+    worker_setup(cache_dir)
     return _fit_chunks(_lane_program(fields, settings, models, _shapes(U, data)), U, data, max_iterations)
 
 
@@ -241,7 +239,7 @@ def fit_lanes(cal, U0: np.ndarray, data, cluster=None, progress=None) -> dict:
     shapes = _shapes(U[:ENSEMBLE_LANES], jax.tree_util.tree_map(lambda x: x[:ENSEMBLE_LANES], data))
     max_it = cal.max_iterations + EXTRA_ITERATIONS
     if cluster is None:
-        out = _fit_chunks(_lane_program(fields, settings, models, shapes), U, data, max_it, progress)
+        out = _fit_chunks(_lane_program(fields, settings, models, shapes), U, data, max_it, progress, K)
     else:
         _lane_program(fields, settings, models, shapes)  # exported (and stored) here, once
         n_chunks = U.shape[0] // ENSEMBLE_LANES
@@ -264,7 +262,7 @@ def fit_lanes(cal, U0: np.ndarray, data, cluster=None, progress=None) -> dict:
         pieces = dict(cluster.map_tasks(_fit_task, tasks, n_chunks, progress=False, name="fit"))
         out = {k: np.concatenate([pieces[c][k] for c in range(n_chunks)]) for k in pieces[0]}
         if progress is not None:
-            progress.update(U.shape[0])
+            progress.update(K)
     return {k: v[:K] for k, v in out.items()}
 
 

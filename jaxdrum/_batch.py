@@ -57,6 +57,11 @@ HARD_LANES = 1
 
 _STATUS_OK, _STATUS_INVALID = 0, 2
 
+#: lanes of a primary program when a chunk holds more than that per device (and a multiple of it):
+#: the scene's default lanes per device (``jaxdrum._scene.CHUNK_PER_DEVICE``), so that a large
+#: cluster task runs the same programs, and gives the same bits, as the in-process default chunks
+PROGRAM_LANES = 256
+
 #: calls made in this process per (program, lanes per device, devices per call); the tests and the
 #: benchmark read it
 CALLS: collections.Counter = collections.Counter()
@@ -189,8 +194,11 @@ class BatchedSimulator:
         return _program(self.effects, self.sensitivities, self.settings, self.n_z, self.models, lanes, n_devices)
 
     def lanes(self, n: int) -> int:
-        """Lanes per primary program for a chunk of ``n`` cases."""
-        return n // self.devices if n % self.devices == 0 else n
+        """Lanes per primary program for a chunk of ``n`` cases: ``n / devices``, but at most
+        ``PROGRAM_LANES`` where ``n`` is a multiple of it (a chunk of 8192 cases is 32 programs
+        of 256 lanes, the programs of 16 in-process chunks of 512 on 2 devices: same bits)."""
+        per = n // self.devices if n % self.devices == 0 else n
+        return PROGRAM_LANES if per > PROGRAM_LANES and n % PROGRAM_LANES == 0 else per
 
     def first_pass(self, inputs: Inputs) -> tuple[dict, np.ndarray]:
         """The primary program over a chunk: the output pytree (NumPy) and the lanes (indices into
@@ -230,12 +238,17 @@ class BatchedSimulator:
         return np.where(failed, np.inf, err)
 
     def __call__(self, inputs: Inputs) -> dict:
-        """One chunk, both passes (what a cluster task runs): the output pytree, NumPy arrays."""
+        """One chunk, both passes (what a cluster task runs): the output pytree, NumPy arrays.
+        Hard lanes with the same inputs (the padding of a last chunk repeats case 0) are re-solved
+        once: a lane's result depends on its inputs only."""
         out, hard = self.first_pass(inputs)
         if hard.size:
             arrays = _arrays(inputs)
-            sub = self.resolve(Inputs(**{f: a[hard] for f, a in arrays.items()}), self.hint(out, hard))
-            scatter(out, hard, sub)
+            rows = np.stack([arrays[f][hard] for f in INPUT_FIELDS], axis=1)
+            _, first, back = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+            uniq = hard[first]
+            sub = self.resolve(Inputs(**{f: a[uniq] for f, a in arrays.items()}), self.hint(out, uniq))
+            scatter(out, hard, jax.tree_util.tree_map(lambda v: v[back.ravel()], sub))
         return out
 
 

@@ -39,6 +39,10 @@ COMPUTE_KEYS = ("scheduler", "workers", "chunk_size", "stream", "csv")
 CONNECT_TIMEOUT = 5.0
 #: chunks in flight per worker thread
 WINDOW_PER_THREAD = 4
+#: default cases per task of a sweep on a cluster (``task_chunk``): the overhead per task measured
+#: in benchmarks/results/cluster.md (about 20 ms on a 2-core machine) against the driver's 24 us per
+#: case and core is under 10 % of a task's time from 8192 cases on
+CLUSTER_CHUNK = 8192
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +52,7 @@ class Compute:
     Attributes:
         scheduler: address of a running ``dask.distributed`` scheduler (``tcp://host:8786``).
         workers: number of local worker processes (one thread each) to start instead.
-        chunk_size: cases per task (default: the scene's ``[simulate] chunk_size``).
+        chunk_size: cases per task (default: ``task_chunk``).
         stream: write results chunk by chunk to ``results.zarr`` (default: above
             ``STREAM_THRESHOLD`` cases, see ``jaxdrum._stream``).
         csv: also write ``results.csv`` for a streamed run (default: only up to ``CSV_LIMIT`` cases).
@@ -92,6 +96,20 @@ def parse_compute(table: Any) -> Compute:
     if "scheduler" in kw and "workers" in kw:
         raise InputError("compute: give either scheduler (a running cluster) or workers (a local one), not both")
     return Compute(**kw)
+
+
+def task_chunk(scene, compute: Compute) -> int:
+    """Cases per cluster task of a scene's sweep: ``[compute] chunk_size``, else the scene's
+    ``[simulate] chunk_size`` where it sets one, else ``CLUSTER_CHUNK`` rounded down to a
+    multiple of the scene's default chunk. The default runs the in-process programs (a chunk of
+    more than ``PROGRAM_LANES`` cases per device is run as programs of that many lanes,
+    ``jaxdrum._batch``), so its results are bit-identical to the in-process run (tested)."""
+    if compute.chunk_size is not None:
+        return compute.chunk_size
+    chunk = scene.chunk_cases
+    if scene.chunk_size is not None:
+        return chunk
+    return max(chunk, CLUSTER_CHUNK // chunk * chunk)
 
 
 def scene_compute(scene, scheduler: str | None = None, workers: int | None = None) -> Compute:
@@ -178,6 +196,23 @@ def _identity(x):
     return x
 
 
+def worker_setup(cache_dir: str | None) -> None:
+    """A worker process's first task: the compilation cache the client names (its own default
+    where that directory does not exist there) and, where ``$JAXDRUM_DEVICES`` is set in the
+    worker's environment, that many host devices (``jaxdrum.use_host_devices``; a worker with
+    several devices shards each chunk over them, with the same bits). Idempotent."""
+    from ._batch import use_host_devices
+    from ._setup import enable_compilation_cache
+
+    if os.environ.get("JAXDRUM_DEVICES"):
+        use_host_devices()
+    if cache_dir is not None:
+        try:
+            enable_compilation_cache(cache_dir)
+        except OSError:  # a remote worker without that directory: its own default cache
+            enable_compilation_cache()
+
+
 def _evaluate_chunk(digest: str, program, cache_dir: str | None, arrays: Mapping[str, np.ndarray]):
     """One chunk: the program (``digest``; ``program``: serialized ``Exported`` bytes or a
     ``Program``) on the padded (chunk,) float64 input ``arrays`` -> NumPy output pytree (all
@@ -187,13 +222,8 @@ def _evaluate_chunk(digest: str, program, cache_dir: str | None, arrays: Mapping
     fn = _PROGRAMS.get(digest)
     if fn is None:
         from ._params import Inputs
-        from ._setup import enable_compilation_cache
 
-        if cache_dir is not None:
-            try:
-                enable_compilation_cache(cache_dir)
-            except OSError:  # a remote worker without that directory: its own default cache
-                enable_compilation_cache()
+        worker_setup(cache_dir)
         if isinstance(program, Program):
             built = program.build()
             fn = lambda d: built(Inputs(**d))

@@ -14,8 +14,8 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 - ``extract_surfaces``: DEM particle snapshots to free-surface profiles (the DEM data scripts).
 - ``Compute``, ``parse_compute``, ``connect``: the ``[compute]`` table and ``--scheduler`` /
   ``--workers`` (a connected ``jaxdrum.Cluster``, whose ``map_tasks`` runs ``fitting``'s
-  ensembles), as ``jaxdrum run`` reads them; ``cache_dir_for_workers``: the compilation cache a
-  task names.
+  ensembles), as ``jaxdrum run`` reads them; ``cache_dir_for_workers``, ``worker_setup``: the
+  compilation cache a task names, set up (with ``$JAXDRUM_DEVICES``) on the worker.
 - ``lane_program``: a function of lane-batched arrays, exported once and ``shard_map``-ped over
   the local devices (the driver's programs and ``fitting``'s ensembles).
 - ``add_cluster_arguments``: the command lines' ``--scheduler`` / ``--workers`` / ``--devices``
@@ -25,7 +25,7 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 from __future__ import annotations
 
 from ._batch import lane_program
-from ._cluster import Compute, add_cluster_arguments, cache_dir_for_workers, connect, parse_compute
+from ._cluster import Compute, add_cluster_arguments, cache_dir_for_workers, connect, parse_compute, worker_setup
 from ._dem import extract_surfaces
 from ._errors import closest, did_you_mean
 from ._output import atomic_output_dir, save_figures
@@ -51,4 +51,5 @@ __all__ = [
     "read_toml",
     "save_figures",
     "spelled",
+    "worker_setup",
 ]

@@ -90,9 +90,9 @@ def run_scene(scene: Scene | str | None = None, progress: bool | None = None, cl
     if cluster is None:
         raw = run_batched(batched_simulator(*fn_args), inputs, scene.chunk_cases, progress)
     else:
-        from ._cluster import Program, run_batched_on, scene_compute
+        from ._cluster import Program, run_batched_on, scene_compute, task_chunk
 
-        chunk = scene_compute(scene).chunk_size or scene.chunk_cases
+        chunk = task_chunk(scene, scene_compute(scene))
         raw = run_batched_on(cluster, Program(batched_simulator, fn_args), inputs, chunk, progress)
     status_codes = raw.pop("status").astype(int)
     flat = _flatten(raw)

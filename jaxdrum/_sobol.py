@@ -294,9 +294,9 @@ def scene_model(scene, outputs: tuple[str, ...] | None = None, progress: bool | 
         if cluster is None:
             raw = run_batched(fn, cases.inputs(), scene.chunk_cases, progress)
         else:
-            from ._cluster import Program, run_batched_on, scene_compute
+            from ._cluster import Program, run_batched_on, scene_compute, task_chunk
 
-            chunk = scene_compute(scene).chunk_size or scene.chunk_cases
+            chunk = task_chunk(scene, scene_compute(scene))
             raw = run_batched_on(cluster, Program(batched_simulator, fn_args), cases.inputs(), chunk, progress)
         ok = np.asarray(raw["status"]) == 0
         out = {}

@@ -58,7 +58,7 @@ def _warning_lines(results) -> list[str]:
 
 def _cmd_run(args) -> int:
     from . import enable_compilation_cache, load_scene, run_scene, write_results
-    from ._cluster import connect, scene_compute
+    from ._cluster import connect, scene_compute, task_chunk
     from ._stream import STREAM_THRESHOLD, stream_dir, stream_scene
 
     scene = load_scene(args.scene)  # validates before anything is compiled
@@ -81,7 +81,7 @@ def _cmd_run(args) -> int:
                     scene,
                     args.out,
                     cluster=cluster,
-                    chunk_size=compute.chunk_size,
+                    chunk_size=compute.chunk_size if cluster is None else task_chunk(scene, compute),
                     resume=args.resume,
                     csv=compute.csv,
                     progress=None if not args.quiet else False,

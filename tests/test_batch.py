@@ -99,6 +99,32 @@ def test_whole_batch_gathering_equals_chunk_by_chunk(batch, driver, driven):
         assert np.asarray(a).tobytes() == np.concatenate(parts).tobytes(), jax.tree_util.keystr(path)
 
 
+def test_large_chunks_run_the_default_programs(batch, driver, driven, monkeypatch):
+    """A chunk of more than ``PROGRAM_LANES`` cases per device (a cluster task's default) runs as
+    programs of ``PROGRAM_LANES`` lanes: the same bits as the default chunks (here with
+    ``PROGRAM_LANES = 8``, so the 16-lane chunk is two 8-lane programs, as the 8-lane chunks)."""
+    monkeypatch.setattr(_batch, "PROGRAM_LANES", 8)
+    before = dict(_batch.CALLS)
+    whole = jaxdrum.run_batched(driver, batch, chunk_size=16, progress=False)
+    by_eight = jaxdrum.run_batched(driver, batch, chunk_size=8, progress=False)
+    assert _batch.CALLS[("primary", 8, 1)] - before.get(("primary", 8, 1), 0) == 4
+    for a, b in zip(jax.tree_util.tree_leaves(whole), jax.tree_util.tree_leaves(by_eight)):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+
+
+def test_padding_copies_of_a_hard_lane_are_resolved_once(batch, driver, driven):
+    """A cluster task's last chunk is padded with copies of case 0: a hard case 0 is re-solved
+    once, and every copy gets its result."""
+    lanes = [TIER1[0]] * 5 + EASY[:3]
+    chunk = Inputs(**_subset(_physical_inputs(), lanes))
+    before = _batch.CALLS[("full", 1, 1)]
+    out = driver(chunk)
+    assert _batch.CALLS[("full", 1, 1)] - before == 1
+    k = LANES.index(TIER1[0])
+    for a, b in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(driven)):
+        assert (np.asarray(a)[:5] == np.asarray(b)[k]).all()
+
+
 def test_no_fallback_program_without_hard_lanes(batch, driver, monkeypatch):
     easy = Inputs(**{f: np.asarray(getattr(batch, f))[np.r_[0:6, 12:16, 0:6]] for f in INPUT_FIELDS})
 

@@ -8,11 +8,13 @@ with only the azimuthal effect, 24 cases in chunks of 8 (three tasks), so each w
 small exported program.
 """
 
+import dataclasses
 import os
 import signal
 import threading
 import time
 
+import jax
 import numpy as np
 import pytest
 
@@ -94,6 +96,34 @@ def test_cluster_bit_identical_and_compiles_once_per_worker(scene, reference, cl
     assert cluster.client.run(lambda: len(_cluster._PROGRAMS)) == built
 
 
+def _set_program_lanes(n):
+    from jaxdrum import _batch
+
+    _batch.PROGRAM_LANES = n
+
+
+def test_worker_holding_two_devices(scene, monkeypatch):
+    """A worker process started with ``$JAXDRUM_DEVICES = 2`` holds two host devices and shards a
+    task over them (a task of 16 cases as two 8-lane programs, one per device, with
+    ``PROGRAM_LANES = 8`` set on the worker): the bits of the in-process run of the same
+    programs one after the other on one device."""
+    from jaxdrum import _batch
+
+    monkeypatch.setattr(_batch, "PROGRAM_LANES", 8)
+    program = Program(batched_simulator, simulator_args(scene))
+    reference = jaxdrum.run_batched(program.build(), scene.inputs(), 16, progress=False)
+    monkeypatch.setenv("JAXDRUM_DEVICES", "2")
+    with Cluster(workers=1) as c:
+        c.client.run(_set_program_lanes, 8)
+        got = run_batched_on(c, program, scene.inputs(), 16, progress=False)
+        devices = c.client.run(lambda: __import__("jax").local_device_count())
+        calls = c.client.run(lambda: dict(__import__("jaxdrum._batch", fromlist=["CALLS"]).CALLS))
+    assert list(devices.values()) == [2]
+    assert next(iter(calls.values())).get(("primary", 8, 2), 0) == 2  # two tasks, each one sharded call
+    for a, b in zip(jax.tree_util.tree_leaves(reference), jax.tree_util.tree_leaves(got)):
+        assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
+
+
 class _Reversed:
     """A stand-in cluster that evaluates chunks in-process and returns them in reverse order."""
 
@@ -155,6 +185,17 @@ def test_unreachable_scheduler(scene_file, tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and address in err[0] and "cannot reach" in err[0]
     assert not out.exists() and not any(tmp_path.iterdir())
+
+
+def test_task_chunk_defaults_to_the_in_process_programs(scene):
+    """A cluster task holds CLUSTER_CHUNK cases by default, a multiple of the in-process chunk
+    (whose programs it then runs: ``test_batch.test_large_chunks_run_the_default_programs``);
+    a chunk size the user gives is kept."""
+    default = dataclasses.replace(scene, chunk_size=None)
+    c = _cluster.task_chunk(default, parse_compute(None))
+    assert c % default.chunk_cases == 0 and c >= _cluster.CLUSTER_CHUNK // 2
+    assert _cluster.task_chunk(scene, parse_compute(None)) == 8  # [simulate] chunk_size = 8
+    assert _cluster.task_chunk(default, parse_compute({"chunk_size": 100})) == 100
 
 
 def test_compute_table_errors():
