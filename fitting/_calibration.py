@@ -40,8 +40,8 @@ flux_coefficient = 0.1
 (then ``[fit] parameters`` and ``[model] azimuthal/axial`` are not given: each pair is fitted as
 its own calibration, ``Calibration.comparison``).
 
-The ensembles (``starts``, ``bootstrap``: ``_ensemble``) run in-process on every local device, or
-on a Dask cluster with ``--workers N`` / ``--scheduler ADDRESS`` or a ``[compute]`` table
+The ensembles (``starts``, ``bootstrap``: ``_ensemble``) run in-process (on one device), or on a
+Dask cluster with ``--workers N`` / ``--scheduler ADDRESS`` or a ``[compute]`` table
 (``scheduler`` or ``workers``).
 
 Everything outside ``[fit]``, ``[compute]`` and ``[[experiment]]`` is the base scene shared by all experiments;
@@ -264,8 +264,12 @@ def _parse_ensembles(table: dict, fields, start) -> dict:
     if box and not out["starts"]:
         raise InputError("fit.box: the box of a multi-start; give fit.starts = N too (or remove [fit.box])")
     pairs = []
+    seen: dict[str, str] = {}
     for name, bounds in box.items():
         f = canonical_parameter(name, "fit.box")
+        if f in seen:
+            raise InputError(f"fit.box.{name}: names {f} again (as fit.box.{seen[f]}); give each parameter once")
+        seen[f] = name
         if f not in fields:
             raise InputError(f"fit.box.{name}: not a fitted parameter; fitted: {', '.join(fields)}")
         if (
@@ -508,6 +512,10 @@ def _parse_comparison(data: dict, *, base_dir, source) -> Calibration:
                 f"[model.{key}]: {key!r} is not a model of fit.models ({', '.join(sorted(names))}); remove the table"
             )
     common = {k: v for k, v in fit.items() if k in _COMMON_FIT_KEYS}
+    if "box" in common and not isinstance(common["box"], dict):
+        raise InputError(
+            f"fit.box = {common['box']!r}: must be a table [fit.box] of parameter = [low, high] (SI units)"
+        )
     if isinstance(common.get("box"), dict):
         fitted_somewhere = {
             f

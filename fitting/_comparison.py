@@ -189,7 +189,14 @@ def compare(calibration: Calibration, progress: bool | object = False, cluster=N
     """Fit every pair of ``calibration.comparison`` (from ``[fit] models``) and compare them.
 
     Raises ``InputError`` (naming the pair) if a pair's model cannot be solved at its starting
-    guesses."""
+    guesses. The ensembles of every pair run on ``cluster``, or on the one cluster that the
+    calibration's ``[compute]`` table names, connected once for all pairs."""
+    compute = calibration.compute
+    if cluster is None and (calibration.starts or calibration.bootstrap) and compute and not compute.in_process:
+        from jaxdrum._internal import connect
+
+        with connect(compute, quiet=progress is False) as connected:
+            return compare(calibration, progress, connected)
     cals = calibration.comparison or (calibration,)
     fits = []
     for c in cals:

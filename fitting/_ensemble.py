@@ -60,7 +60,7 @@ from ._objective import FEATURES, _evaluate, experiment_inputs, mask, model_curv
 from ._optimise import LM_GTOL, LM_XTOL, RCOND
 from ._params import FITTABLE, physical_numpy, to_unconstrained
 
-#: fits per program lane group (one chunk: a device's share of a call, or one Dask task)
+#: fits per program (one chunk: one call of the lane program in-process, or one Dask task)
 ENSEMBLE_LANES = 8
 #: |r_a - r_b|^2 / s^2 below which two converged fits are the same minimum
 SAME_MINIMUM = 1e-2
@@ -226,7 +226,7 @@ def _fit_task(fields, settings, models, U, data, max_iterations: int, cache_dir)
 
 def fit_lanes(cal, U0: np.ndarray, data, cluster=None, progress=None) -> dict:
     """Fit every lane: start U0 (K, p) (unconstrained), data a ``ProblemData`` whose leaves have
-    a leading axis of K. In-process (every local device) or on ``cluster`` (a connected
+    a leading axis of K. In-process (one device, chunk after chunk) or on ``cluster`` (a connected
     ``jaxdrum.Cluster``: one task per chunk of ``ENSEMBLE_LANES`` lanes). Returns per-lane arrays:
     u, loss (inf for a lane whose fit failed), ok, converged, iterations, features (K, E, 8),
     status (K, E), r (K, n)."""
@@ -389,6 +389,12 @@ def starts_report(cal, ens: dict, final_loss: float) -> tuple[dict, list[str]]:
             f"multi-start: the fit from the file's starting guess {where}; "
             f"the best of {ens['n']} starts (loss {minima[0].loss:.6g}, reached from {minima[0].starts}) is reported"
         )
+    solved = lanes["loss"][np.isfinite(lanes["loss"])]
+    if minima and solved.size and 2.0 * (minima[0].loss - float(solved.min())) / s2 > 3.841:
+        warnings.append(
+            f"multi-start: a fit that did not converge reached loss {float(solved.min()):.6g}, below the best "
+            f"converged minimum ({minima[0].loss:.6g}; Delta chi^2 > 3.84): a parameter may run to a bound of its range"
+        )
     close = [m for m in minima[1:] if 2.0 * (m.loss - minima[0].loss) / s2 < 3.841]
     if close:
         warnings.append(
@@ -493,45 +499,91 @@ def bootstrap_data(cal, u: np.ndarray, out: dict, B: int, seed: int):
 
 
 def percentiles(values: np.ndarray) -> dict:
-    """Summary of an ensemble of values (one per fit): median, standard deviation and the
-    68 % and 95 % percentile intervals."""
+    """Summary of an ensemble of values (one per fit): median, standard deviation and the 68 %
+    and 95 % percentile intervals (order statistics, ``method="inverted_cdf"``, so an infinite
+    value, Lambda of a refit that went flat, counts as the largest rather than being dropped;
+    the standard deviation is then None). NaNs are left out; ``n`` is how many values were used."""
     v = np.asarray(values, float)
-    v = v[np.isfinite(v)]
+    v = v[~np.isnan(v)]
+    empty = {"median": None, "std": None, "p2.5": None, "p16": None, "p84": None, "p97.5": None}
     if v.size < 2:
-        return {"median": None, "std": None, "p2.5": None, "p16": None, "p84": None, "p97.5": None}
-    q = np.percentile(v, [2.5, 16, 50, 84, 97.5])
+        return {**empty, "n": int(v.size), "n_infinite": int(np.isinf(v).sum())}
+    q = np.percentile(v, [2.5, 16, 50, 84, 97.5], method="inverted_cdf")
+
+    def num(x):
+        return float(x) if np.isfinite(x) else None
+
+    finite = bool(np.all(np.isfinite(v)))
     return {
-        "median": float(q[2]),
-        "std": float(np.std(v, ddof=1)),
-        "p2.5": float(q[0]),
-        "p16": float(q[1]),
-        "p84": float(q[3]),
-        "p97.5": float(q[4]),
+        "median": num(q[2]),
+        "std": float(np.std(v, ddof=1)) if finite else None,
+        "p2.5": num(q[0]),
+        "p16": num(q[1]),
+        "p84": num(q[3]),
+        "p97.5": num(q[4]),
+        "n": int(v.size),
+        "n_infinite": int(np.isinf(v).sum()),
     }
 
 
-def bootstrap(cal, u: np.ndarray, out: dict, cluster=None, progress=None) -> tuple[dict, list[str]]:
+def _withheld(why: str) -> dict:
+    return {"median": None, "std": None, "p2.5": None, "p16": None, "p84": None, "p97.5": None, "withheld": why}
+
+
+def bootstrap(
+    cal, u: np.ndarray, out: dict, cluster=None, progress=None, identifiable=None, lambda_bounded: bool = False
+) -> tuple[dict, list[str]]:
     """``[fit] bootstrap``: ``cal.bootstrap`` refits on resampled residuals about the fit at u
     (``out``: the objective there) as batched fits. Returns fit.json's ``bootstrap`` entry and
-    warnings."""
+    warnings.
+
+    The intervals use every refit that solves, converged or not (one that runs towards a bound of
+    a parameter's range is evidence too; how many did is reported). A parameter that is not
+    ``identifiable`` (the fit's diagnosis, (p,) bool) gets no interval: every refit starts at the
+    fit and moves only along the directions the data determine, so its spread along a flat
+    direction would be zero, not the truth; likewise the Lambdas when ``lambda_bounded``."""
     B = cal.bootstrap
     data = bootstrap_data(cal, u, out, B, cal.seed)
     lanes = fit_lanes(cal, np.repeat(np.asarray(u, np.float64)[None], B, axis=0), data, cluster, progress)
-    good = lanes["ok"] & lanes["converged"]
+    return bootstrap_report(cal, lanes, identifiable, lambda_bounded)
+
+
+def bootstrap_report(cal, lanes: dict, identifiable=None, lambda_bounded: bool = False) -> tuple[dict, list[str]]:
+    """fit.json's ``bootstrap`` entry and the warnings, from the refits ``lanes`` (``fit_lanes``)."""
+    B = len(lanes["u"])
+    ok = lanes["ok"]
+    converged = ok & lanes["converged"]
+    ident = np.ones(len(cal.parameters), bool) if identifiable is None else np.asarray(identifiable, bool)
     vals = np.array([physical_numpy(cal.parameters, uk) for uk in lanes["u"]])
     lam = lanes["features"][:, :, _F["Lambda"]]
     warnings = []
-    if good.sum() < 0.9 * B:
+    if converged.sum() < 0.9 * B:
         warnings.append(
-            f"bootstrap: only {int(good.sum())} of {B} refits converged; the percentile intervals use those alone"
+            f"bootstrap: {int(converged.sum())} of {B} refits converged, {int((ok & ~converged).sum())} stopped "
+            f"unconverged (a parameter running to a bound of its range, or the iteration limit) and "
+            f"{int((~ok).sum())} failed to solve; the intervals use the {int(ok.sum())} that solve"
         )
+    hidden = [f for f, i in zip(cal.parameters, ident) if not i]
+    if hidden:
+        warnings.append(
+            f"bootstrap: no interval for {', '.join(hidden)}: not identifiable from these data (the refits start at "
+            "the fit and move only along the directions the data determine)"
+        )
+    no_id = "not identifiable from these data"
     report = {
         "n": B,
-        "converged": int(good.sum()),
+        "converged": int(converged.sum()),
+        "stopped_unconverged": int((ok & ~converged).sum()),
+        "failed": int((~ok).sum()),
         "seed": cal.seed,
         "method": "residual bootstrap: leverage-modified, centred residuals resampled within each profile "
         "(Davison & Hinkley 1997, Algorithm 6.1); refits from the fitted parameters",
-        "parameters": {f: percentiles(vals[good, j]) for j, f in enumerate(cal.parameters)},
-        "Lambda": {e.name: percentiles(lam[good, i]) for i, e in enumerate(cal.experiments)},
+        "parameters": {
+            f: percentiles(vals[ok, j]) if ident[j] else _withheld(no_id) for j, f in enumerate(cal.parameters)
+        },
+        "Lambda": {
+            e.name: _withheld("Lambda is only bounded by these data") if lambda_bounded else percentiles(lam[ok, i])
+            for i, e in enumerate(cal.experiments)
+        },
     }
     return report, warnings

@@ -210,7 +210,7 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
     well as from the starting guess (batched fits), and the reported fit is polished from the
     best minimum; with ``[fit] bootstrap = B``, B refits on resampled residuals give percentile
     intervals (``_ensemble``). Both run on ``cluster`` (a connected ``jaxdrum.Cluster``) if given,
-    else where ``calibration.compute`` says (in-process by default, on every local device).
+    else where ``calibration.compute`` says (in-process by default, on one device).
 
     Args:
         calibration: from ``load_calibration`` or ``parse_calibration``.
@@ -262,6 +262,8 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
             bar.close()
     ev = res.evaluation
     if not ev.ok:
+        if ens_bar is not None:
+            ens_bar.close()
         bad = [e.name for e, s in zip(cal.experiments, ev.out["status"]) if s != 0]
         names = ", ".join(
             f"{n} ({jaxdrum.STATUS_NAMES.get(int(s), s)})" for n, s in zip(bad, ev.out["status"][ev.out["status"] != 0])
@@ -295,19 +297,6 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
                 f"{'underestimates' if p_hi < p_lo else 'overestimates'} the scatter about the model, or the model does not fit; "
                 "standard errors assume the sigmas are right"
             )
-    starts_entry = boot_entry = None
-    try:
-        if ens is not None:
-            starts_entry, w = starts_report(cal, ens, ev.loss)
-            warnings += w
-        if cal.bootstrap:
-            if ens_bar is not None and ens_bar.total is None:
-                ens_bar.total = cal.bootstrap
-            boot_entry, w = bootstrap(cal, res.u, ev.out, cluster, ens_bar)
-            warnings += w
-    finally:
-        if ens_bar is not None:
-            ens_bar.close()
     residuals, az_residuals = _split_residuals(cal, r)
     bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc, lam, dlnlam_du)
     for i in bounded["flat"]:
@@ -321,6 +310,19 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
             for m_ in (unc.covariance, unc.correlation):
                 m_[j, :] = np.nan
                 m_[:, j] = np.nan
+    starts_entry = boot_entry = None
+    try:
+        if ens is not None:
+            starts_entry, w = starts_report(cal, ens, ev.loss)
+            warnings += w
+        if cal.bootstrap:
+            if ens_bar is not None and ens_bar.total is None:
+                ens_bar.total = cal.bootstrap
+            boot_entry, w = bootstrap(cal, res.u, ev.out, cluster, ens_bar, unc.identifiable, bool(bounded["warning"]))
+            warnings += w
+    finally:
+        if ens_bar is not None:
+            ens_bar.close()
     return FitResult(
         calibration=cal,
         parameters=fields,

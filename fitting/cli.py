@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     from jaxdrum._internal import add_cluster_arguments
 
-    add_cluster_arguments(p, "the fits of an ensemble ([fit] starts, bootstrap)")
+    add_cluster_arguments(p, devices=False)  # (the fits run on one device: fitting/_ensemble.py)
     p.set_defaults(func=_cmd_fit)
 
 
@@ -77,7 +77,7 @@ def _ensemble_lines(result) -> list[str]:
             f"{len(starts['minima'])} distinct minim{'um' if len(starts['minima']) == 1 else 'a'}:"
         )
         for m in starts["minima"][:5]:
-            vals = ", ".join(f"{f} = {p['value']:.6g}" for f, p in m["parameters"].items())
+            vals = ", ".join(f"{f} = {_g(p['value'])}" for f, p in m["parameters"].items())
             lines.append(
                 f"    loss {m['loss']:.6g} (Delta chi^2 {m['delta_chi2']:.3g}) from {m['starts']} starts: {vals}"
             )
@@ -85,9 +85,17 @@ def _ensemble_lines(result) -> list[str]:
     if boot:
         lines.append(f"  bootstrap: {boot['converged']} of {boot['n']} refits; 95 % percentile intervals:")
         for f, q in boot["parameters"].items():
-            if q["median"] is not None:
-                lines.append(f"    {f}: [{q['p2.5']:.6g}, {q['p97.5']:.6g}] {unit(f)} (bootstrap sd {q['std']:.3g})")
+            if "withheld" in q:
+                lines.append(f"    {f}: no interval ({q['withheld']})")
+            elif q["median"] is not None:
+                sd = "" if q["std"] is None else f" (bootstrap sd {q['std']:.3g})"
+                lines.append(f"    {f}: [{_g(q['p2.5'])}, {_g(q['p97.5'])}] {unit(f)}{sd}")
     return lines
+
+
+def _g(v) -> str:
+    """A number of fit.json (None where it is not finite) for the summary."""
+    return "inf" if v is None else f"{v:.6g}"
 
 
 def _cmd_fit(args) -> int:
@@ -101,6 +109,11 @@ def _cmd_fit(args) -> int:
     if args.scheduler is not None or args.workers is not None:
         compute = dataclasses.replace(compute, scheduler=args.scheduler, workers=args.workers)
     if compute.in_process or not (cal.starts or cal.bootstrap):
+        if not compute.in_process and not args.quiet:
+            print(
+                "jaxdrum fit: nothing to run on a cluster without [fit] starts or bootstrap; fitting in-process",
+                file=sys.stderr,
+            )
         return _cmd_fit_on(args, cal, None)
     from jaxdrum._internal import connect
 

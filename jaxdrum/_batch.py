@@ -244,7 +244,7 @@ class BatchedSimulator:
         out, hard = self.first_pass(inputs)
         if hard.size:
             arrays = _arrays(inputs)
-            rows = np.stack([arrays[f][hard] for f in INPUT_FIELDS], axis=1)
+            rows = np.stack([arrays[f][hard] for f in INPUT_FIELDS], axis=1).view(np.int64)  # exact bits
             _, first, back = np.unique(rows, axis=0, return_index=True, return_inverse=True)
             uniq = hard[first]
             sub = self.resolve(Inputs(**{f: a[uniq] for f, a in arrays.items()}), self.hint(out, uniq))

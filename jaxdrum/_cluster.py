@@ -121,22 +121,24 @@ def scene_compute(scene, scheduler: str | None = None, workers: int | None = Non
     return compute
 
 
-def add_cluster_arguments(parser, what: str = "each chunk") -> None:
-    """--scheduler / --workers / --devices of a command whose batches run on a Dask cluster
-    (``jaxdrum run``, ``sensitivity``, ``fit``)."""
+def add_cluster_arguments(parser, devices: bool = True) -> None:
+    """--scheduler / --workers of a command whose batches run on a Dask cluster (``jaxdrum run``,
+    ``sensitivity``, ``fit``) and, with ``devices``, --devices (the host devices a chunk is
+    sharded over)."""
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS", help="run on a running Dask scheduler (tcp://host:8786)")
     where.add_argument(
         "--workers", type=int, metavar="N", help="run on a local Dask cluster of N worker processes (1 thread each)"
     )
-    parser.add_argument(
-        "--devices",
-        type=int,
-        metavar="N",
-        default=None,
-        help=f"XLA host devices to split this machine's CPU into, {what} sharded over them "
-        "(default: one per core, or $JAXDRUM_DEVICES)",
-    )
+    if devices:
+        parser.add_argument(
+            "--devices",
+            type=int,
+            metavar="N",
+            default=None,
+            help="XLA host devices to split this machine's CPU into, each chunk sharded over them "
+            "(default: one per core, or $JAXDRUM_DEVICES)",
+        )
 
 
 # --------------------------------------------------------------------------- the task

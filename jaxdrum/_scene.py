@@ -150,8 +150,10 @@ class Scene:
         sensitivities: input names to differentiate with respect to (empty: none).
         settings: numerical settings of the surface solve.
         axial_points: axial samples of the Chou-Lee fit.
-        chunk_size: cases per compiled vmapped call in a sweep (None: ``CHUNK_PER_DEVICE`` per
-            local device, see ``chunk_cases``).
+        chunk_size: cases per chunk of a sweep (None: ``CHUNK_PER_DEVICE`` per local device, see
+            ``chunk_cases``), split over the local devices; a chunk of more than 256 cases per
+            device that is a multiple of 256 runs as programs of 256 lanes
+            (``jaxdrum._batch.PROGRAM_LANES``).
         sweep_mode: ``"grid"`` or ``"zip"``; sweep: ``"table.key" -> list of values``.
         extra: raw tables a caller allowed (e.g. ``fit`` and ``experiment`` for calibration).
         source: the file it came from, if any.

@@ -81,7 +81,9 @@ def _cmd_run(args) -> int:
                     scene,
                     args.out,
                     cluster=cluster,
-                    chunk_size=compute.chunk_size if cluster is None else task_chunk(scene, compute),
+                    chunk_size=task_chunk(
+                        scene, compute
+                    ),  # (the same in-process and on a cluster: --resume either way)
                     resume=args.resume,
                     csv=compute.csv,
                     progress=None if not args.quiet else False,

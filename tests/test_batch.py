@@ -104,10 +104,15 @@ def test_large_chunks_run_the_default_programs(batch, driver, driven, monkeypatc
     programs of ``PROGRAM_LANES`` lanes: the same bits as the default chunks (here with
     ``PROGRAM_LANES = 8``, so the 16-lane chunk is two 8-lane programs, as the 8-lane chunks)."""
     monkeypatch.setattr(_batch, "PROGRAM_LANES", 8)
-    before = dict(_batch.CALLS)
+
+    def groups():  # 8-lane primary programs run (a call on d devices runs d of them)
+        return sum(n * k[2] for k, n in _batch.CALLS.items() if k[:2] == ("primary", 8))
+
+    before = groups()
     whole = jaxdrum.run_batched(driver, batch, chunk_size=16, progress=False)
+    assert groups() - before == 2
     by_eight = jaxdrum.run_batched(driver, batch, chunk_size=8, progress=False)
-    assert _batch.CALLS[("primary", 8, 1)] - before.get(("primary", 8, 1), 0) == 4
+    assert groups() - before == 4
     for a, b in zip(jax.tree_util.tree_leaves(whole), jax.tree_util.tree_leaves(by_eight)):
         assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
 

@@ -126,6 +126,88 @@ def test_group_minima_by_predictions():
     assert [m.starts for m in _ensemble.group_minima(lanes, ("granular_viscosity", "speed"), 100.0)] == [2, 2]
 
 
+class _TwoMinima:
+    """A stand-in lane program with two minima in u0: r = (u0^2 - 1, 0.3 (u0 - 1), u1 - u0), the
+    global one at u = (1, 1) (r = 0), a local one near u0 = -1 (r2 = -0.6); exact Jacobian."""
+
+    def __call__(self, tree):
+        U, _ = tree
+        u0, u1 = U[:, 0], U[:, 1]
+        K = len(U)
+        r = np.stack([u0**2 - 1.0, 0.3 * (u0 - 1.0), u1 - u0], axis=1)
+        J = np.zeros((K, 3, 2))
+        J[:, 0, 0] = 2.0 * u0
+        J[:, 1, 0] = 0.3
+        J[:, 2, 0] = -1.0
+        J[:, 2, 1] = 1.0
+        return {"r": r, "J": J, "features": np.zeros((K, 1, 8)), "status": np.zeros((K, 1), int)}
+
+    @staticmethod
+    def residuals(u):
+        return np.array([u[0] ** 2 - 1.0, 0.3 * (u[0] - 1.0), u[1] - u[0]])
+
+
+def test_lane_levenberg_marquardt_matches_scipy_and_finds_both_minima(example):
+    """The batched Levenberg-Marquardt of the ensembles, on a problem with two minima, against
+    SciPy's MINPACK Levenberg-Marquardt (scipy.optimize.least_squares(method="lm")) from the same
+    starts; then the multi-start report: two distinct minima, and a warning that the file's guess
+    (lane 0, started in the local minimum's basin) stops there."""
+    from scipy.optimize import least_squares
+
+    U0 = np.array([[-2.0, 0.0], [2.0, 0.0], [-0.5, 3.0], [0.4, -1.0], [-3.0, 1.0], [1.5, 2.0], [-1.2, 0.0], [3.0, 3.0]])
+    lanes = _ensemble._fit_chunks(_TwoMinima(), U0, np.zeros((8, 1)), max_iterations=200)
+    assert lanes["converged"].all() and lanes["ok"].all()
+    for k, u0 in enumerate(U0):
+        ref = least_squares(_TwoMinima.residuals, u0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        np.testing.assert_allclose(lanes["u"][k], ref.x, atol=1e-7)
+    assert np.all(lanes["loss"][lanes["u"][:, 0] > 0] < 1e-20)
+    # the local minimum: u1 = u0 and d loss / d u0 = 2 u0 (u0^2 - 1) + 0.09 (u0 - 1) = 0 near u0 = -1
+    local = lanes["u"][lanes["u"][:, 0] < 0]
+    x = local[:, 0]
+    assert len(local) == 4 and np.all(np.abs(2 * x * (x**2 - 1) + 0.09 * (x - 1)) < 1e-8) and np.all(x < -0.9)
+    np.testing.assert_allclose(local[:, 1], x, atol=1e-9)
+    minima = _ensemble.group_minima(lanes, example.parameters, 1.0)
+    assert [m.starts for m in minima] == [4, 4] and minima[0].loss < 1e-20 < minima[1].loss
+    assert minima[1].from_file_start and not minima[0].from_file_start
+    ens = {"lanes": lanes, "minima": minima, "n": 8, "best_u": minima[0].u}
+    cal = dataclasses.replace(example, starts=7)
+    report, warnings = _ensemble.starts_report(cal, ens, minima[0].loss)
+    assert len(report["minima"]) == 2 and report["minima"][1]["delta_chi2"] == pytest.approx(2 * minima[1].loss)
+    assert any("stops in a local minimum" in w for w in warnings), warnings
+
+
+def test_bootstrap_report_withholds_what_the_data_do_not_determine(example):
+    """A parameter that is not identifiable gets no interval (its refits cannot move along the
+    flat direction), nor do the Lambdas when Lambda is only bounded; an infinite Lambda of a
+    refit counts as the largest value; unconverged refits are counted and used."""
+    rng = np.random.default_rng(0)
+    K = 40
+    u = np.stack([np.log(0.004) + 0.01 * rng.normal(size=K), rng.normal(size=K) * 0.1], axis=1)
+    lam = np.abs(rng.normal(1.0, 0.1, size=(K, 2)))
+    lam[0, 0] = np.inf
+    feats = np.zeros((K, 2, 8))
+    feats[:, :, fitting._objective.FEATURES.index("Lambda")] = lam
+    lanes = {
+        "u": u,
+        "ok": np.r_[np.ones(K - 2, bool), False, True],
+        "converged": np.r_[np.ones(K - 5, bool), np.zeros(5, bool)],
+        "features": feats,
+    }
+    cal = dataclasses.replace(example, bootstrap=K)
+    report, warnings = _ensemble.bootstrap_report(cal, lanes, identifiable=np.array([True, False]))
+    assert report["converged"] == K - 5 and report["failed"] == 1 and report["stopped_unconverged"] == 4
+    eta = report["parameters"]["granular_viscosity"]
+    assert eta["n"] == K - 1 and eta["p2.5"] < 0.004 < eta["p97.5"] and eta["std"] > 0
+    assert report["parameters"]["friction"]["withheld"] == "not identifiable from these data"
+    slow = report["Lambda"]["slow"]
+    # the infinite value is the largest: the 95 % interval is open above (None), the 68 % one is not
+    assert slow["n_infinite"] == 1 and slow["std"] is None and slow["p97.5"] is None and slow["p84"] is not None
+    assert any("no interval for friction" in w for w in warnings)
+    assert any("refits converged" in w for w in warnings)  # 35 of 40 < 90 %
+    bounded, _ = _ensemble.bootstrap_report(cal, lanes, lambda_bounded=True)
+    assert all("withheld" in q for q in bounded["Lambda"].values())
+
+
 # --------------------------------------------------------------------------- bootstrap
 def test_bootstrap_spread_matches_gauss_newton(example, single):
     """200 refits: the bootstrap's standard deviation is the Gauss-Newton standard error scaled by
@@ -267,6 +349,10 @@ _BASE = EXAMPLE.read_text()
         (
             "starts = 4\n[fit.box]\nfill = [0.1, 0.5]",
             "fit.box.fill: not a fitted parameter; fitted: granular_viscosity, friction",
+        ),
+        (
+            "starts = 4\n[fit.box]\neta = [0.001, 0.1]\ngranular_viscosity = [0.002, 0.1]",
+            "fit.box.granular_viscosity: names granular_viscosity again (as fit.box.eta)",
         ),
         ("[fit.box]\neta = [0.001, 0.1]", "fit.box: the box of a multi-start; give fit.starts = N too"),
         ("bootstrap = 20\n[compute]\nchunk_size = 8", "compute.chunk_size: not used by a fit"),
