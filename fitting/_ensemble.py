@@ -259,10 +259,12 @@ def fit_lanes(cal, U0: np.ndarray, data, cluster=None, progress=None) -> dict:
             )
             for c in range(n_chunks)
         )
-        pieces = dict(cluster.map_tasks(_fit_task, tasks, n_chunks, progress=False, name="fit"))
+        pieces = {}
+        for c, res in cluster.map_tasks(_fit_task, tasks, n_chunks, progress=False, name="fit"):
+            pieces[c] = res
+            if progress is not None:  # (the bar counts fits as their tasks finish)
+                progress.update(max(0, min(ENSEMBLE_LANES, K - c * ENSEMBLE_LANES)))
         out = {k: np.concatenate([pieces[c][k] for c in range(n_chunks)]) for k in pieces[0]}
-        if progress is not None:
-            progress.update(K)
     return {k: v[:K] for k, v in out.items()}
 
 

@@ -205,7 +205,10 @@ def sobol_indices(
                 num_resamples=num_resamples,
                 conf_level=conf_level,
                 print_to_console=False,
-                seed=seed,
+                # SALib seeds its bootstrap only for a truthy seed (``if seed:``): seed 0 would give
+                # unseeded, irreproducible confidence intervals; 2^32 (outside the valid seeds
+                # [0, 2^32)) stands for it
+                seed=seed if seed else 2**32,
             )
         S1[o], S1c[o], ST[o], STc[o] = (np.asarray(si[k], float) for k in ("S1", "S1_conf", "ST", "ST_conf"))
         if second_order:

@@ -9,6 +9,7 @@ small exported program.
 """
 
 import dataclasses
+import json
 import os
 import signal
 import threading
@@ -185,6 +186,42 @@ def test_unreachable_scheduler(scene_file, tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and address in err[0] and "cannot reach" in err[0]
     assert not out.exists() and not any(tmp_path.iterdir())
+
+
+SOBOL_SCENE = """
+[simulate]
+effects = ["azimuthal"]
+chunk_size = 8
+[ranges]
+eta = [0.004, 0.008]
+"operation.fill" = [0.25, 0.45]
+[sobol]
+samples = 8
+outputs = ["y_end", "y_mid"]
+resamples = 50
+"""
+
+
+def test_sensitivity_command_on_a_running_scheduler(cluster, tmp_path):
+    """`jaxdrum sensitivity --scheduler ADDRESS` (the module's cluster, as a user's running
+    scheduler): the Sobol samples' chunks run as tasks, and sobol.json is the in-process one, bit
+    for bit (the same programs as the sweep above: 8-lane chunks, the azimuthal effect)."""
+    scene = tmp_path / "sobol.toml"
+    scene.write_text(SOBOL_SCENE)
+    here, there = tmp_path / "here", tmp_path / "there"
+    assert jaxdrum.cli.main(["sensitivity", str(scene), "--out", str(here), "-q", "--no-figures"]) == 0
+    before = cluster.client.run(lambda: sum(_cluster.CHUNKS_EVALUATED.values()))
+    address = cluster.client.scheduler.address
+    code = jaxdrum.cli.main(
+        ["sensitivity", str(scene), "--scheduler", address, "--out", str(there), "-q", "--no-figures"]
+    )
+    assert code == 0
+    after = cluster.client.run(lambda: sum(_cluster.CHUNKS_EVALUATED.values()))
+    assert sum(after.values()) - sum(before.values()) == 8 * 4 // 8  # N (k + 2) samples in chunks of 8
+    a, b = (json.loads((d / "sobol.json").read_text()) for d in (here, there))
+    a.pop("seconds"), b.pop("seconds")  # (wall times)
+    assert a == b
+    assert (here / "sobol.csv").read_bytes() == (there / "sobol.csv").read_bytes()
 
 
 def test_task_chunk_defaults_to_the_in_process_programs(scene):
