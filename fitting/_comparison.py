@@ -25,6 +25,7 @@ from jaxdrum import InputError
 
 from . import _compare
 from ._calibration import Calibration
+from ._ensemble import on_cluster, wants_cluster
 from ._fit import FitResult, fit
 from ._models import NESTED_AZIMUTHAL, NOT_NESTED_AXIAL, label
 from ._params import unit
@@ -191,12 +192,8 @@ def compare(calibration: Calibration, progress: bool | object = False, cluster=N
     Raises ``InputError`` (naming the pair) if a pair's model cannot be solved at its starting
     guesses. The ensembles of every pair run on ``cluster``, or on the one cluster that the
     calibration's ``[compute]`` table names, connected once for all pairs."""
-    compute = calibration.compute
-    if cluster is None and (calibration.starts or calibration.bootstrap) and compute and not compute.in_process:
-        from jaxdrum._internal import connect
-
-        with connect(compute, quiet=progress is False) as connected:
-            return compare(calibration, progress, connected)
+    if cluster is None and wants_cluster(calibration):
+        return on_cluster(lambda c: compare(calibration, progress, c), calibration, progress)
     cals = calibration.comparison or (calibration,)
     fits = []
     for c in cals:

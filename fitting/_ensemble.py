@@ -57,7 +57,7 @@ import jaxdrum
 from jaxdrum._internal import cache_dir_for_workers, lane_program, worker_setup
 
 from ._objective import FEATURES, _evaluate, experiment_inputs, mask, model_curves, pack
-from ._optimise import LM_GTOL, LM_XTOL, RCOND
+from ._optimise import LM_GTOL, LM_XTOL, RCOND, damped_step, scaled_normal_equations
 from ._params import FITTABLE, physical_numpy, to_unconstrained
 
 #: fits per program (one chunk: one call of the lane program in-process, or one Dask task)
@@ -67,6 +67,21 @@ SAME_MINIMUM = 1e-2
 #: Levenberg-Marquardt iterations of an ensemble fit beyond ``[fit] max_iterations``
 EXTRA_ITERATIONS = 50
 _F = {name: i for i, name in enumerate(FEATURES)}
+
+
+def wants_cluster(cal) -> bool:
+    """True when ``cal`` has an ensemble (``starts`` or ``bootstrap``) and its ``compute`` names a
+    cluster (``[compute]``, ``--scheduler``, ``--workers``)."""
+    return bool(cal.starts or cal.bootstrap) and cal.compute is not None and not cal.compute.in_process
+
+
+def on_cluster(fn, cal, progress):
+    """``fn(cluster)`` with the cluster of ``cal.compute`` connected for its duration (the
+    dashboard line printed unless ``progress`` is False)."""
+    from jaxdrum._internal import connect
+
+    with connect(cal.compute, quiet=progress is False) as cluster:
+        return fn(cluster)
 
 
 # --------------------------------------------------------------------------- the program
@@ -132,17 +147,12 @@ class _LaneLM:
             if self.iterations[k] >= self.max_iterations:
                 self.done[k] = True
                 continue
-            J, r, u = self.out["J"][k], self.out["r"][k], self.U[k]
-            H = J.T @ J
-            d = np.sqrt(np.diag(H))
-            d = np.where(d > 0, d, 1.0)
-            w, V = np.linalg.eigh(H / np.outer(d, d))
-            gs = (J.T @ r) / d
+            u = self.U[k]
+            d, w, V, gs = scaled_normal_equations(self.out["J"][k], self.out["r"][k])
             if self.loss[k] == 0.0 or np.max(np.abs(gs)) <= LM_GTOL * math.sqrt(2.0 * self.loss[k]):
                 self.converged[k] = self.done[k] = True
                 continue
-            keep = w > RCOND * max(w[-1], 1e-300)
-            delta = (V[:, keep] @ (-(V[:, keep].T @ gs) / (w[keep] + self.lam[k]))) / d
+            delta = damped_step(d, w, V, gs, self.lam[k])
             step = np.max(np.abs(delta))
             if step <= LM_XTOL * (1.0 + np.max(np.abs(u))):
                 self.converged[k] = self.done[k] = True
@@ -435,10 +445,7 @@ def starts_report(cal, ens: dict, final_loss: float) -> tuple[dict, list[str]]:
 # --------------------------------------------------------------------------- bootstrap
 def _leverages(J: np.ndarray) -> np.ndarray:
     """diag of J (J^T J)^+ J^T on the determined directions (column-scaled, as ``_optimise``)."""
-    H = J.T @ J
-    d = np.sqrt(np.diag(H))
-    d = np.where(d > 0, d, 1.0)
-    w, V = np.linalg.eigh(H / np.outer(d, d))
+    d, w, V, _ = scaled_normal_equations(J, np.zeros(J.shape[0]))
     keep = w > RCOND * max(w[-1], 1e-300)
     A = (J / d) @ V[:, keep]
     return np.sum(A * A / w[keep], axis=1)

@@ -14,7 +14,7 @@ import jaxdrum
 from jaxdrum import InputError, Inputs, speed_from_fraction
 
 from ._calibration import Calibration
-from ._ensemble import bootstrap, multistart, starts_report
+from ._ensemble import bootstrap, multistart, on_cluster, starts_report, wants_cluster
 from ._models import model_names
 from ._objective import FEATURES, compiled_objective, mask, pack
 from ._optimise import OptimResult, least_squares
@@ -222,12 +222,8 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
         ``FitResult``. Raises ``InputError`` if the model cannot be solved at the starting guess
         (with a multi-start: at every starting point).
     """
-    compute = calibration.compute
-    if cluster is None and (calibration.starts or calibration.bootstrap) and compute and not compute.in_process:
-        from jaxdrum._internal import connect
-
-        with connect(compute, quiet=progress is False) as connected:
-            return fit(calibration, progress, connected)
+    if cluster is None and wants_cluster(calibration):
+        return on_cluster(lambda c: fit(calibration, progress, c), calibration, progress)
     t0 = time.perf_counter()
     cal = calibration
     fields = cal.parameters

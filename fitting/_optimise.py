@@ -143,12 +143,18 @@ def scaled_normal_equations(J: np.ndarray, r: np.ndarray):
     return d, w, V, (J.T @ r) / d
 
 
-def gauss_newton_step(J, r, damping: float = 0.0) -> np.ndarray:
-    """Damped Gauss-Newton (Levenberg-Marquardt) step, restricted to determined directions."""
-    d, w, V, gs = scaled_normal_equations(J, r)
+def damped_step(d, w, V, gs, damping: float = 0.0) -> np.ndarray:
+    """The damped Gauss-Newton (Levenberg-Marquardt) step from ``scaled_normal_equations``'s
+    (d, w, V, gs), restricted to the determined directions (eigenvalues above ``RCOND`` of the
+    largest)."""
     keep = w > RCOND * max(w[-1], 1e-300)
     coef = -(V[:, keep].T @ gs) / (w[keep] + damping)
     return (V[:, keep] @ coef) / d
+
+
+def gauss_newton_step(J, r, damping: float = 0.0) -> np.ndarray:
+    """Damped Gauss-Newton (Levenberg-Marquardt) step, restricted to determined directions."""
+    return damped_step(*scaled_normal_equations(J, r), damping)
 
 
 @dataclasses.dataclass
@@ -217,7 +223,7 @@ def least_squares(evaluate, data, u0, max_iterations: int = 100, max_polish: int
         if ev.loss == 0.0 or np.max(np.abs(gs)) <= LM_GTOL * rnorm:
             converged, message = True, "gradient orthogonal to the residuals (first-order optimality)"
             break
-        delta = gauss_newton_step(J, r, lam)
+        delta = damped_step(d, w, V, gs, lam)
         if np.max(np.abs(delta)) <= LM_XTOL * (1.0 + np.max(np.abs(u))):
             converged, message = True, "step below tolerance"
             break

@@ -105,30 +105,22 @@ def _cmd_fit(args) -> int:
 
     cal = load_calibration(args.calibration)  # validates everything before any compile
     jaxdrum.enable_compilation_cache()
-    compute = cal.compute
-    if args.scheduler is not None or args.workers is not None:
-        compute = dataclasses.replace(compute, scheduler=args.scheduler, workers=args.workers)
-    if compute.in_process or not (cal.starts or cal.bootstrap):
-        if not compute.in_process and not args.quiet:
-            print(
-                "jaxdrum fit: nothing to run on a cluster without [fit] starts or bootstrap; fitting in-process",
-                file=sys.stderr,
-            )
-        return _cmd_fit_on(args, cal, None)
-    from jaxdrum._internal import connect
-
-    with connect(compute, quiet=args.quiet) as cluster:
-        return _cmd_fit_on(args, cal, cluster)
-
-
-def _cmd_fit_on(args, cal, cluster) -> int:
+    if args.scheduler is not None or args.workers is not None:  # (they replace the [compute] table's)
+        cal = dataclasses.replace(
+            cal, compute=dataclasses.replace(cal.compute, scheduler=args.scheduler, workers=args.workers)
+        )
+    if not cal.compute.in_process and not (cal.starts or cal.bootstrap) and not args.quiet:
+        print(
+            "jaxdrum fit: nothing to run on a cluster without [fit] starts or bootstrap; fitting in-process",
+            file=sys.stderr,
+        )
     from ._fit import fit
     from ._output import write_fit
 
-    if cal.comparison:
-        return _cmd_compare(args, cal, cluster)
+    if cal.comparison:  # (fit and compare connect to the cluster themselves, once)
+        return _cmd_compare(args, cal)
     t0 = time.perf_counter()
-    result = fit(cal, progress=not args.quiet, cluster=cluster)
+    result = fit(cal, progress=not args.quiet)
     t1 = time.perf_counter()
     files = write_fit(result, args.out, figures=not args.no_figures)
     if not args.quiet:
@@ -145,13 +137,13 @@ def _cmd_fit_on(args, cal, cluster) -> int:
     return 0
 
 
-def _cmd_compare(args, cal, cluster=None) -> int:
+def _cmd_compare(args, cal) -> int:
     """``[fit] models``: fit every pair, print each fit and the comparison table, write all."""
     from ._comparison import compare, comparison_table
     from ._output import write_comparison
 
     t0 = time.perf_counter()
-    result = compare(cal, progress=not args.quiet, cluster=cluster)
+    result = compare(cal, progress=not args.quiet)
     t1 = time.perf_counter()
     files = write_comparison(result, args.out, figures=not args.no_figures)
     if not args.quiet:
