@@ -112,8 +112,11 @@ def lane_program(fn, spec, key_parts: tuple, n_devices: int):
     ``n_devices`` local devices, each device running the same program on its own lanes. The
     program is loaded from the store of exported programs under ``key_parts`` (the static
     options and shapes; ``jaxdrum._exported``) where a warm process finds it, else exported
-    (and stored). Every device runs the one-device program, so a lane's bits do not depend on
-    ``n_devices``. Shared by the driver and by ``fitting``'s ensembles."""
+    (and stored). Every device runs the one-device program; for the driver's programs a lane's
+    bits were measured not to depend on ``n_devices`` (``tests/test_batch.py``), but XLA compiles
+    the ``shard_map``-ped call as a module of its own and need not round alike: ``fitting``'s
+    objective gives a Jacobian that differs in the last bits on two devices (measured), so the
+    ensembles run it on one. Shared by the driver and by ``fitting``'s ensembles."""
     fn = load_or_export(fn, spec, *key_parts)
     if n_devices == 1:
         return jax.jit(fn)

@@ -39,9 +39,9 @@ COMPUTE_KEYS = ("scheduler", "workers", "chunk_size", "stream", "csv")
 CONNECT_TIMEOUT = 5.0
 #: chunks in flight per worker thread
 WINDOW_PER_THREAD = 4
-#: default cases per task of a sweep on a cluster (``task_chunk``): the overhead per task measured
-#: in benchmarks/results/cluster.md (about 20 ms on a 2-core machine) against the driver's 24 us per
-#: case and core is under 10 % of a task's time from 8192 cases on
+#: default cases per task of a sweep on a cluster (``task_chunk``): measured in
+#: benchmarks/results/cluster.md on a 2-core machine, 19.5 ms of overhead per task against 96 us of
+#: work per case and worker, i.e. 2 % of a task's time at 8192 cases (28 % at 512)
 CLUSTER_CHUNK = 8192
 
 

@@ -76,14 +76,13 @@ def _cmd_run(args) -> int:
     t0 = time.perf_counter()
     with connect(compute, quiet=args.quiet) as cluster:
         if stream:
+            chunk = task_chunk(scene, compute)  # the same in-process and on a cluster: --resume either way
             try:
                 summary = stream_scene(
                     scene,
                     args.out,
                     cluster=cluster,
-                    chunk_size=task_chunk(
-                        scene, compute
-                    ),  # (the same in-process and on a cluster: --resume either way)
+                    chunk_size=chunk,
                     resume=args.resume,
                     csv=compute.csv,
                     progress=None if not args.quiet else False,
