@@ -333,13 +333,13 @@ def test_dem_shell_drives_the_bed(dem_out):
 
 
 def _readme_dem_rows():
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[1] / "docs" / "dem.md").read_text()
     table = text.split("| case | fill (target / measured) |", 1)[1].split("\n\n", 1)[0]
     return [[c.strip() for c in ln.strip("|").split("|")] for ln in table.splitlines()[2:] if ln.startswith("|")]
 
 
 def test_readme_dem_table_is_the_committed_data():
-    """Every row of the README's DEM dataset table against fitting/data/dem/<case>/ (provenance.json,
+    """Every row of the DEM dataset table (docs/dem.md, once the README's) against fitting/data/dem/<case>/ (provenance.json,
     surface.json, the dump's size), to the printed digits."""
     dem = Path(__file__).resolve().parents[1] / "fitting" / "data" / "dem"
     rows = _readme_dem_rows()

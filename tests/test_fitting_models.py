@@ -258,10 +258,10 @@ def test_cli_writes_the_comparison(cal_file, tmp_path, capsys):
 
 
 def test_readme_comparison_numbers(on_zik_data, on_chord_data):
-    """README "Surface models in a fit, and comparing them on data": every number it quotes for the
+    """docs/calibration.md (once the README's) "Surface models in a fit, and comparing them on data": every number it quotes for the
     two comparisons on the shipped synthetic profiles, against the comparisons recomputed here, to
     the printed digits (issue 21 item 10: they were checked by nothing)."""
-    text = " ".join((ROOT / "README.md").read_text().split())
+    text = " ".join((ROOT / "docs" / "calibration.md").read_text().split())
     start = text.index("On the shipped SYNTHETIC two-speed profiles")
     para = text[start : text.index("test_readme_comparison_numbers", start)]
     N = r"([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?)"

@@ -1,6 +1,6 @@
 """Fuzz test of scene and calibration files (hypothesis).
 
-Generated files: a valid scene (Table I as the README writes it) or calibration
+Generated files: a valid scene (Table I as docs/scenes.md writes it) or calibration
 (fitting/data/example_calibration.toml) with some of its values replaced by wrong types, NaN and
 inf, huge and empty arrays, huge integers, nested tables, dates and strings; unknown, misspelt and
 deleted keys and tables; and at the byte level, non-UTF-8 bytes, duplicated lines (hence duplicated
@@ -36,8 +36,8 @@ from jaxdrum.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "fitting" / "data"
 
-_README = (ROOT / "README.md").read_text()
-SCENE_TEXT = "[drum]" + _README.split("```toml\n[drum]", 1)[1].split("```", 1)[0]
+_SCENES = (ROOT / "docs" / "scenes.md").read_text()
+SCENE_TEXT = "[drum]" + _SCENES.split("```toml\n[drum]", 1)[1].split("```", 1)[0]
 SCENE = tomllib.loads(SCENE_TEXT)
 SENSITIVITY = {k: v for k, v in SCENE.items() if k != "sweep"} | {
     "operation": {"fill": 0.4, "critical_speed_fraction": 0.6},

@@ -398,11 +398,11 @@ def test_models_notebook_rajchenbach_and_chord():
 
 
 def test_readme_dem_table_matches_the_notebook():
-    """README's "What the DEM says" table: every row's eta, its error, mu, Lambda, RMS residual, chi2/dof,
+    """The "What the DEM says" table of docs/dem.md (once the README's): every row's eta, its error, mu, Lambda, RMS residual, chi2/dof,
     goodness-of-fit p and the two V_disp columns equal the numbers dem_validation.ipynb prints (to the
-    README's rounding), so a README row left stale by a re-execution fails here; the notebook's own
+    page's rounding), so a row left stale by a re-execution fails here; the notebook's own
     numbers are checked against the code above (the 10 % fit) and for their scaling and p."""
-    readme = (NOTEBOOKS.parent / "README.md").read_text()
+    readme = (NOTEBOOKS.parent / "docs" / "dem.md").read_text()
     fits = _printed("dem_validation", "fits[name] = fitting.fit(calibration([name]))")
     axial = _printed("dem_validation", "V_disp Eq.[2] (mm)")
     rows = {
@@ -413,7 +413,7 @@ def test_readme_dem_table_matches_the_notebook():
     }
     for name, label in rows.items():
         m = re.search(rf"^\| {re.escape(label)} \|(.*)\|$", readme, re.M)
-        assert m, f"README: no DEM table row {label!r}"
+        assert m, f"docs/dem.md: no DEM table row {label!r}"
         cells = [c.strip() for c in m.group(1).split("|")]
         nums = [re.findall(NUM, c) for c in cells]
         part = fits.split(f"{name}: eta")[1]

@@ -60,3 +60,11 @@ def test_a_broken_api_reference_fails_the_build(tmp_path):
     config.write_text(text)
     run = _build(config, tmp_path / "site", tmp_path)
     assert run.returncode != 0 and "jaxdrum.no_such_name" in run.stdout + run.stderr, (run.stdout + run.stderr)[-3000:]
+
+
+def test_table_i_numbers_agree_between_readme_and_method():
+    """The Table I numbers the README quotes are docs/method.md's (test_core.py checks them against the solve)."""
+    pattern = r"y_mid = \**(-?[\d.]+) cm\**.*?y_end = \**([\d.]+) cm\**.*?V_disp = ([\d.]+) cm"
+    flat = lambda p: " ".join((ROOT / p).read_text().split())
+    readme, method = (re.search(pattern, flat(p)) for p in ("README.md", "docs/method.md"))
+    assert readme and method and readme.groups() == method.groups() == ("-1.908", "16.72", "1.482")
