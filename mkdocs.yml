@@ -64,6 +64,8 @@ plugins:
             docstring_style: google
             docstring_options:
               warn_missing_types: false
+              returns_multiple_items: false
+              returns_named_value: false
             show_root_heading: true
             show_root_full_path: true
             show_source: false
