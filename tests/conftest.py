@@ -8,7 +8,11 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))  # for `reference` (the independent SciPy solver)
+# the helpers in tests/ (reference: the independent SciPy solver; ishigami; catalogue: the model
+# catalogue) import by name from every subfolder, and so does the stress grid of solve/test_stress.py
+# (execution/test_batch.py reuses it): test basenames are unique across tests/ (rootdir-relative
+# "prepend" imports, no __init__.py in the subfolders)
+sys.path[:0] = [str(Path(__file__).parent), str(Path(__file__).parent / "solve")]
 
 import jaxdrum  # noqa: E402
 

@@ -28,7 +28,7 @@ import jaxdrum
 from fitting import _compare
 from jaxdrum.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "fitting" / "data"
 TRUTH = {"granular_viscosity": 0.004, "friction": 0.45}  # of the shipped synthetic profiles
 

@@ -22,7 +22,7 @@ import jaxdrum
 from jaxdrum import INPUT_FIELDS, Inputs
 from jaxdrum._output import MARKER  # the output directory's marker file
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS = ROOT / "notebooks"
 BATCH = 4  # every call of the Jacobian entry point has this many cases
 

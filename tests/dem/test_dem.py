@@ -333,7 +333,7 @@ def test_dem_shell_drives_the_bed(dem_out):
 
 
 def _readme_dem_rows():
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
     table = text.split("| case | fill (target / measured) |", 1)[1].split("\n\n", 1)[0]
     return [[c.strip() for c in ln.strip("|").split("|")] for ln in table.splitlines()[2:] if ln.startswith("|")]
 
@@ -341,7 +341,7 @@ def _readme_dem_rows():
 def test_readme_dem_table_is_the_committed_data():
     """Every row of the README's DEM dataset table against fitting/data/dem/<case>/ (provenance.json,
     surface.json, the dump's size), to the printed digits."""
-    dem = Path(__file__).resolve().parents[1] / "fitting" / "data" / "dem"
+    dem = Path(__file__).resolve().parents[2] / "fitting" / "data" / "dem"
     rows = _readme_dem_rows()
     assert sorted(r[0].strip("`") for r in rows) == sorted(p.stem for p in dem.glob("*.toml"))
     for case, fills, speed, n, dt, revs, frames, wall, rate, mb, ys, angle in rows:

@@ -26,7 +26,7 @@ import jaxdrum
 from jaxdrum._output import MARKER  # the output directory's marker file
 from jaxdrum.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "fitting" / "data"
 EXAMPLE = DATA / "example_calibration.toml"
 TRUTH = {"granular_viscosity": 0.004, "friction": 0.45}  # stated in fitting/data/make_synthetic.py

@@ -30,7 +30,7 @@ from fitting._objective import compiled_objective, pack
 from jaxdrum._output import MARKER
 from jaxdrum.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "fitting" / "data"
 EXAMPLE = DATA / "example_calibration.toml"
 TRUTH = {"granular_viscosity": 0.004, "friction": 0.45}  # fitting/data/make_synthetic.py

@@ -25,7 +25,7 @@ import jaxdrum
 from fitting import _ensemble
 from jaxdrum.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "fitting" / "data"
 EXAMPLE = DATA / "example_azimuthal_calibration.toml"
 TRUTH = np.array([0.004, 0.45])  # stated in fitting/data/make_synthetic.py

@@ -268,7 +268,7 @@ def test_fit_scene_accepts_the_flowing_layer_parameters(tmp_path):
     compile); before they were registered as fittable, "cannot be fitted"."""
     import fitting
 
-    xs = (Path(__file__).parents[1] / "fitting" / "data" / "synthetic_xs_30pct.csv").read_text()
+    xs = (Path(__file__).resolve().parents[2] / "fitting" / "data" / "synthetic_xs_30pct.csv").read_text()
     (tmp_path / "a.csv").write_text(xs)
     (tmp_path / "cal.toml").write_text(
         '[drum]\nradius = 0.15\nlength = 0.30\n[material]\nfriction = 0.3\n[model]\nazimuthal = "flowing_layer"\n'

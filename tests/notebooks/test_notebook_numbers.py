@@ -25,7 +25,7 @@ import pytest
 
 import jaxdrum
 
-NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+NOTEBOOKS = Path(__file__).resolve().parents[2] / "notebooks"
 NUM = r"([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?)"
 
 

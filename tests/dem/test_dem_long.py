@@ -23,7 +23,7 @@ from jaxdrum import load_scene
 from jaxdrum._dem import dem_setup, lammps_input
 from jaxdrum.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 LONG = """
 [drum]

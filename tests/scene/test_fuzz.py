@@ -33,7 +33,7 @@ import jaxdrum
 from jaxdrum import InputError
 from jaxdrum.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "fitting" / "data"
 
 _README = (ROOT / "README.md").read_text()

@@ -23,7 +23,7 @@ import jaxdrum
 from jaxdrum import _batch, _exported
 from jaxdrum._params import INPUT_FIELDS, Inputs
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EFFECTS = ("azimuthal",)
 #: stress-grid lanes: easy ones around two that need tier 1 and two that need tier 2, and the two
 #: invalid lanes (fill = 1.5, speed = NaN)
