@@ -33,180 +33,39 @@ four times as much.
 
 ``flowing_layer`` and ``taberlet`` (issue 19) are not in this catalogue: their surfaces need the
 fallback tiers (the adaptive implicit tier at Table I's drum), so a pair program here, with the
-derivatives and the axial solve, would cost minutes of compile; tests/test_flowing_layer.py runs
+derivatives and the axial solve, would cost minutes of compile; models/test_flowing_layer.py runs
 the same checks (SciPy reference to 1e-8 R with a bounding error estimate, derivatives against
 central differences, the hard cases, bad scene input) in one program of its own.
-``test_every_registered_model_is_checked`` keeps this list honest against the registries.
+The pairs, their lanes, settings and references come from the catalogue (tests/catalogue.py, the
+one table built from the registries, which names each model's program); a new model fails there
+until it has an entry. ``test_every_registered_model_is_checked`` keeps it honest against the
+registries, and the bad-parameter scene checks below run every parameter of every model in it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+import catalogue
 import jax
 import numpy as np
 import pytest
+from catalogue import BASE, H_FD, MODELS, WC, Batch, R, _overturn_C
 from reference import (
-    chord_distance,
-    chord_fill,
-    rajchenbach_angle,
     rajchenbach_valid,
     reference_chord,
-    reference_end_wall,
-    reference_fill_at,
-    reference_flux_fill_at,
-    reference_lambda,
     reference_lambda_rajchenbach,
     reference_rajchenbach_exponent_derivative,
-    reference_rajchenbach_surface,
-    reference_surface,
 )
 
 import jaxdrum
-from jaxdrum import INPUT_FIELDS, Chord, EndWall, Inputs, Models, Parabola, Rajchenbach, Zik
+from jaxdrum import Models, Parabola, Zik
 from jaxdrum.cli import main
 
-BASE = Inputs()
-R, L, G = float(BASE.radius), float(BASE.length), float(BASE.gravity)
-WC = math.sqrt(G / R)  # critical speed, rad/s
 OMEGA0 = float(BASE.speed)  # Table I: 60 % of critical
 FEATURES = ("x_mid", "y_mid", "x_end", "y_end", "x_start", "y_start")
 TOL_REF = 1e-8  # agreement with the SciPy references, units of R
-H_FD = 1e-4  # relative step of the central differences
-
-
-# ------------------------------------------------------------------------------ batch building
-@dataclass
-class Batch:
-    """Lanes (dicts of Inputs fields, SI) with tags naming the check each one serves."""
-
-    rows: list = field(default_factory=list)
-    tags: dict = field(default_factory=dict)
-    info: list = field(default_factory=list)
-
-    def add(self, tag, info=None, frac=None, **fields):
-        if frac is not None:
-            fields["speed"] = frac * WC
-        self.rows.append(fields)
-        self.info.append(info or {})
-        self.tags.setdefault(tag, []).append(len(self.rows) - 1)
-        return len(self.rows) - 1
-
-    def inputs(self, rows=None) -> Inputs:
-        rows = self.rows if rows is None else rows
-        return Inputs(
-            **{f: np.array([r.get(f, float(getattr(BASE, f))) for r in rows], np.float64) for f in INPUT_FIELDS}
-        )
-
-    def value(self, i, f):
-        return self.rows[i].get(f, float(getattr(BASE, f)))
-
-
-def _add_fd(batch, tag, sens, **fields):
-    """A base lane for the derivatives and its central-difference neighbours (relative step H_FD)."""
-    base = batch.add(tag, {"fd": "base"}, **fields)
-    for f in sens:
-        v = batch.value(base, f)
-        for sign in (1.0, -1.0):
-            batch.add(tag + "_fd", {"fd": (base, f, sign)}, **{**batch.rows[base], f: v * (1.0 + sign * H_FD)})
-    return base
-
-
-def _zik_eta(lam, frac=0.6):
-    """Granular viscosity (Pa s) giving Zik's Lambda = lam at this speed (Lambda is proportional to 1/eta)."""
-    return float(BASE.granular_viscosity) * reference_lambda(R, frac * WC) / lam
-
-
-def _raj_C(lam, frac=0.6):
-    """Flux coefficient C (m^2/s) giving Lambda_R = 2 C / (omega R^2) = lam."""
-    return lam * frac * WC * R * R / 2.0
-
-
-def _overturn_C(frac, mu, n):
-    return frac * WC * R * R / (2.0 * (math.pi / 2 - math.atan(mu)) ** n)
-
-
-# ------------------------------------------------------------------------------ the catalogue
-CORE_FILLS = (0.1, 0.4, 0.8)
-CORE_MUS = (0.05, 0.4, 0.9)
-
-
-def _build_zik_end_wall(b):
-    """Zik's cross-sections (its catalogue) and the end-wall law on them (the end-wall catalogue)."""
-    for frac in (0.05, 0.4, 0.7):
-        for fill in CORE_FILLS:
-            for mu in CORE_MUS:
-                b.add("core", frac=frac, fill=fill, friction=mu)
-    for frac in (0.4, 0.85):
-        for fill in (0.25, 0.75):
-            for tw, xi in ((50.0, 0.02), (10.0, 0.3)):
-                b.add("core", frac=frac, fill=fill, wall_repose_angle=tw, wall_decay_length=xi)
-    for frac, mu in ((0.4, 0.05), (0.7, 0.9)):
-        for a in (0.25, 0.75):
-            b.add("mirror", {"pair": (frac, mu)}, frac=frac, fill=a, friction=mu)
-    for mu in (0.05, 0.9):
-        for lam in (1e3, 1e4):
-            b.add("limit", {"Lambda": lam, "order": 1}, fill=0.3, friction=mu, granular_viscosity=_zik_eta(lam))
-    b.add("flat", fill=0.4, wall_repose_angle=math.degrees(math.atan(0.4)))  # theta_w = theta_m: flat profile
-    sens = ("friction", "fill", "granular_viscosity", "wall_repose_angle", "wall_decay_length")
-    _add_fd(b, "fd", sens)
-    _add_fd(b, "fd", sens, frac=0.7, fill=0.25, friction=0.9, wall_repose_angle=45.0, wall_decay_length=0.1)
-    for frac in (0.1, 0.5):
-        for fill in (0.05, 0.5, 0.95):
-            for mu in (0.0, 1.2):
-                b.add("stress", frac=frac, fill=fill, friction=mu)
-    for tw in (1.0, 55.0):
-        for xi in (0.002, 5.0):
-            for fill in (0.15, 0.85):
-                b.add("stress", fill=fill, wall_repose_angle=tw, wall_decay_length=xi)
-
-
-def _build_rajchenbach(b):
-    for frac, lam in ((0.2, 40.0), (0.6, 5.0), (0.85, 1.5)):
-        for fill in CORE_FILLS:
-            for mu in CORE_MUS:
-                b.add("core", frac=frac, fill=fill, friction=mu, flux_coefficient=_raj_C(lam, frac))
-    for n in (0.75, 1.0):
-        for fill in (0.25, 0.6):
-            b.add("core", frac=0.6, fill=fill, friction=0.4, flux_coefficient=_raj_C(3.0), flux_exponent=n)
-    for lam, n in ((2.0, 0.5), (3.0, 1.0)):
-        for a in (0.25, 0.75):
-            b.add("mirror", {"pair": (lam, n)}, fill=a, friction=0.4, flux_coefficient=_raj_C(lam), flux_exponent=n)
-    for mu in (0.05, 0.9):
-        for lam, n, order in ((1e2, 0.5, 2), (1e3, 0.5, 2), (1e3, 1.0, 1), (1e4, 1.0, 1)):
-            b.add(
-                "limit",
-                {"Lambda": lam, "order": order},
-                fill=0.3,
-                friction=mu,
-                flux_coefficient=_raj_C(lam),
-                flux_exponent=n,
-            )
-    sens = ("friction", "fill", "flux_coefficient", "flux_exponent")
-    _add_fd(b, "fd", sens)  # Table I with C = 0.15 m^2/s, n = 1/2
-    _add_fd(b, "fd", sens, frac=0.85, fill=0.25, friction=0.9, flux_coefficient=0.5, flux_exponent=0.8)
-    for n in (0.2, 0.5, 1.0):
-        for k in (1.2, 1e3):
-            for fill in (0.05, 0.95):
-                for mu in (0.0, 1.5):
-                    b.add(
-                        "stress", fill=fill, friction=mu, flux_exponent=n, flux_coefficient=k * _overturn_C(0.6, mu, n)
-                    )
-
-
-def _build_chord(b):
-    for fill in (0.05, 0.3, 0.5, 0.7, 0.95):
-        for mu in (0.0, 0.4, 1.2):
-            b.add("core", fill=fill, friction=mu)
-    for mu in (0.05, 0.9):
-        for a in (0.25, 0.75):
-            b.add("mirror", {"pair": (mu,)}, fill=a, friction=mu)
-    _add_fd(b, "fd", ("friction", "fill"))
-    _add_fd(b, "fd", ("friction", "fill"), fill=0.8, friction=1.3)
-    for fill in (1e-3, 0.5, 1 - 1e-3):
-        for mu in (0.0, 1.0, 1.7):
-            b.add("stress", fill=fill, friction=mu)
 
 
 @dataclass(frozen=True)
@@ -218,41 +77,18 @@ class Spec:
     settings: jaxdrum.SolverSettings
 
 
-#: the catalogue: every azimuthal model once, every axial model at least once
+#: the pair programs, from the catalogue (tests/catalogue.py): every azimuthal model of its "pairs"
+#: program once, each with its partner, every axial model at least once
 SPECS = {
-    # Zik's tiers are covered by test_stress; its lanes here are ones the primary scheme solves
-    "zik+end_wall": Spec(
-        Models(Zik(), EndWall()),
-        ("friction", "fill", "granular_viscosity", "wall_repose_angle", "wall_decay_length"),
-        _build_zik_end_wall,
-        ((0, {"fill": math.nan}), (4, {"friction": 2.0}), (9, {"speed": 1.1 * WC}), (30, {"wall_repose_angle": 95.0})),
-        jaxdrum.SolverSettings(fallback=False),
-    ),
-    # Rajchenbach's surfaces need adaptive steps over most of its range (see the module docstring)
-    "rajchenbach+parabola": Spec(
-        Models(Rajchenbach(), Parabola()),
-        ("friction", "fill", "flux_coefficient", "flux_exponent"),
-        _build_rajchenbach,
-        ((0, {"flux_coefficient": 0.01}), (4, {"flux_exponent": 1.5}), (9, {"fill": math.nan})),
-        jaxdrum.SolverSettings(n_steps=None, rtol=1e-12, fallback=False),
-    ),
-    "chord+parabola": Spec(
-        Models(Chord(), Parabola()),
-        ("friction", "fill"),
-        _build_chord,
-        ((0, {"fill": 1.5}), (4, {"friction": -1.0}), (9, {"fill": math.nan})),
-        jaxdrum.SolverSettings(),
-    ),
+    pid: Spec(models, MODELS[name].sens, MODELS[name].build, MODELS[name].bad, MODELS[name].settings)
+    for (pid, models), name in zip(catalogue.pairs().items(), catalogue.names("pairs", "azimuthal"))
 }
 
 
-#: registered models checked by their own test file instead of a pair here (the docstring says why)
-CHECKED_ELSEWHERE = {"flowing_layer": "test_flowing_layer.py", "taberlet": "test_flowing_layer.py"}
-
-
 def test_every_registered_model_is_checked():
-    """Every model of both registries is in a pair of ``SPECS`` or named in ``CHECKED_ELSEWHERE``
-    with a test file that exists (a new model cannot slip past the catalogue)."""
+    """Every model of both registries is in a pair of ``SPECS`` or in another program of the
+    catalogue whose test file exists (a new model cannot slip past the catalogue), and the
+    catalogue's check refuses a registered model it has no entry for."""
     from pathlib import Path
 
     from jaxdrum._axial import AXIAL_MODELS
@@ -260,11 +96,24 @@ def test_every_registered_model_is_checked():
 
     in_specs = {n for spec in SPECS.values() for n in spec.models.names}
     for name in (*AZIMUTHAL_MODELS, *AXIAL_MODELS):
-        if name in CHECKED_ELSEWHERE:
+        if MODELS[name].program != "pairs":
             assert name not in in_specs, name
-            assert (Path(__file__).parent / CHECKED_ELSEWHERE[name]).exists(), name
+            assert (Path(__file__).resolve().parents[1] / catalogue.PROGRAM_FILES[MODELS[name].program]).exists(), name
         else:
             assert name in in_specs, f"{name}: registered but in no catalogue pair"
+    assert set(catalogue.names("layer")) == {"flowing_layer", "taberlet"}  # the laws test_flowing_layer runs
+
+    class Unlisted(Zik):
+        name = "unlisted"
+
+    with pytest.raises(LookupError, match="'unlisted' is registered but has no entry"):
+        catalogue.check({**AZIMUTHAL_MODELS, "unlisted": Unlisted}, AXIAL_MODELS)
+    with pytest.raises(LookupError, match="the partner of no pair"):
+        catalogue.check(
+            AZIMUTHAL_MODELS, {**AXIAL_MODELS, "unlisted": Parabola}, {**MODELS, "unlisted": MODELS["parabola"]}
+        )
+    with pytest.raises(LookupError, match="out_of_range"):
+        catalogue.check(AZIMUTHAL_MODELS, AXIAL_MODELS, {**MODELS, "rajchenbach": catalogue.Entry("layer", inertia=1)})
 
 
 @dataclass
@@ -315,70 +164,35 @@ def run(request):
 
 
 # ------------------------------------------------------------------------------ SciPy references
+def _value(run, i):
+    return lambda f: run.batch.value(i, f)
+
+
 def _lambda_ref(run, i):
     """The model's lumped parameter from the physical inputs, by the reference's own formulas."""
-    b = run.batch
-    omega = b.value(i, "speed")
-    if run.azimuthal == "zik":
-        return reference_lambda(b.value(i, "radius"), omega, eta=b.value(i, "granular_viscosity"))
-    if run.azimuthal == "rajchenbach":
-        return reference_lambda_rajchenbach(b.value(i, "flux_coefficient"), omega, b.value(i, "radius"))
-    return math.inf
+    return MODELS[run.azimuthal].lambda_ref(_value(run, i))
 
 
 def _surface_ref(run, i):
     """The reference's features (units of R) of lane i."""
-    mu, fill = run.batch.value(i, "friction"), run.batch.value(i, "fill")
-    if run.azimuthal == "zik":
-        return reference_surface(_lambda_ref(run, i), mu, fill)
-    if run.azimuthal == "rajchenbach":
-        return reference_rajchenbach_surface(_lambda_ref(run, i), mu, fill, n=run.batch.value(i, "flux_exponent"))
-    return reference_chord(mu, fill)
+    return MODELS[run.azimuthal].surface_ref(_value(run, i), _lambda_ref(run, i))
 
 
 def _fill_ref(run, i, d):
     """The reference's fill of the curve of lane i's law shot from inflection distance d (units of R)."""
-    mu = run.batch.value(i, "friction")
-    if run.azimuthal == "zik":
-        return reference_fill_at(_lambda_ref(run, i), mu, d)
-    if run.azimuthal == "rajchenbach":
-        angle = rajchenbach_angle(mu, run.batch.value(i, "flux_exponent"))
-        return reference_flux_fill_at(None, _lambda_ref(run, i), mu, d, angle=angle)
-    return chord_fill(d)
+    return MODELS[run.azimuthal].fill_ref(_value(run, i), _lambda_ref(run, i), d)
 
 
 def _axial_ref(run, i, surface):
     """(V_disp, y_center) (m) of lane i by the axial model's reference: Eq. [2] from the reference's
     features, or the end-wall law from the reference's sections."""
-    b = run.batch
-    Ri, Li = b.value(i, "radius"), b.value(i, "length")
-    if run.axial == "parabola":
-        return (surface["y_end"] - surface["y_mid"]) * Li / (8 * math.pi), (surface["y_mid"] + 1.0) * Ri
-    r = reference_end_wall(
-        _lambda_ref(run, i),
-        b.value(i, "friction"),
-        b.value(i, "fill"),
-        b.value(i, "wall_repose_angle"),
-        b.value(i, "wall_decay_length"),
-        Li,
-        Ri,
-        [Li / 2],
-        model=run.azimuthal,
-    )
-    return r["V_disp"], float(r["y"][0])
+    return MODELS[run.axial].axial_ref(_value(run, i), surface, _lambda_ref(run, i), run.azimuthal)
 
 
 def _v_disp_chord(run, i):
     """V_disp (m) of the axial model on chord sections (the Lambda -> infinity limit), closed form:
     a chord's centre-line height is d / cos(theta)."""
-    b = run.batch
-    Ri, Li, mu, fill = b.value(i, "radius"), b.value(i, "length"), b.value(i, "friction"), b.value(i, "fill")
-    c = reference_chord(mu, fill)
-    if run.axial == "parabola":
-        return (c["y_end"] - c["y_mid"]) * Li / (8 * math.pi)
-    tm, tw, xi = math.atan(mu), math.radians(b.value(i, "wall_repose_angle")), b.value(i, "wall_decay_length")
-    t_mid = tm + (tw - tm) / math.cosh(Li / (2 * xi))
-    return Ri * chord_distance(fill) * (1 / math.cos(tw) - 1 / math.cos(t_mid))
+    return MODELS[run.axial].v_disp_chord(_value(run, i))
 
 
 # ------------------------------------------------------------------------------ checks
@@ -560,8 +374,8 @@ def test_lane_isolation(run):
 
 # ------------------------------------------------------------------------------ bad input through a scene
 BAD_SCENES = [
-    ("unknown_azimuthal", '[model]\nazimuthal = "zick"\n', ["model.azimuthal", "zick", "zik, rajchenbach, chord"]),
-    ("unknown_axial", '[model]\naxial = "endwall"\n', ["model.axial", "endwall", "parabola, end_wall"]),
+    ("unknown_azimuthal", '[model]\nazimuthal = "zick"\n', ["model.azimuthal", "zick", ", ".join(catalogue.AZIMUTHAL)]),
+    ("unknown_axial", '[model]\naxial = "endwall"\n', ["model.axial", "endwall", ", ".join(catalogue.AXIAL)]),
     (
         "table_of_unselected_model",
         '[model]\nazimuthal = "zik"\n[model.rajchenbach]\nflux_coefficient = 0.2\n',
@@ -611,6 +425,36 @@ def test_bad_model_input_through_a_scene(tmp_path, capsys, no_compile, scene, ex
     assert line.startswith("jaxdrum run: error: ") and str(path) in line
     for text in expected:
         assert text in line, f"{text!r} not in {line!r}"
+
+
+def _model_scene(name, table):
+    """A scene selecting model ``name`` (the other kind at its default) with ``[model.<name>]`` ``table``."""
+    lines = [f"{k} = {v!r}" for k, v in table.items()]
+    return "\n".join(["[model]", f'{catalogue.kind_of(name)} = "{name}"', f"[model.{name}]", *lines, ""])
+
+
+@pytest.mark.parametrize(
+    "name, field, value, text", [pytest.param(*c, id=f"{c[0]}.{c[1]}") for c in catalogue.out_of_range_cases()]
+)
+def test_every_model_parameter_out_of_range_through_a_scene(tmp_path, capsys, no_compile, name, field, value, text):
+    """Every parameter of every catalogued model, out of its range in the model's own scene table:
+    one line naming the key and the value, exit status 2, nothing written or compiled."""
+    test_bad_model_input_through_a_scene(
+        tmp_path, capsys, no_compile, _model_scene(name, {field: value}), [f"model.{name}.{field} = {value:g}", text]
+    )
+
+
+@pytest.mark.parametrize("name", [n for n in catalogue.REGISTERED if MODELS[n].out_of_range])
+def test_every_model_table_of_an_unselected_model_is_refused(tmp_path, capsys, no_compile, name):
+    """A ``[model.<name>]`` table (its first parameter at the default) in a scene that selects
+    another model of its kind: one line naming the table, "does not select" and the selected model."""
+    kind = catalogue.kind_of(name)
+    other = next(n for n in (catalogue.AZIMUTHAL if kind == "azimuthal" else catalogue.AXIAL) if n != name)
+    f = next(iter(MODELS[name].out_of_range))
+    scene = f'[model]\n{kind} = "{other}"\n[model.{name}]\n{f} = {float(getattr(BASE, f))!r}\n'
+    test_bad_model_input_through_a_scene(
+        tmp_path, capsys, no_compile, scene, [f"model.{name}", "does not select", other]
+    )
 
 
 def test_rajchenbach_overturning_bound_matches_the_reference():
