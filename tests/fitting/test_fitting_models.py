@@ -18,6 +18,7 @@ import re
 import types
 from pathlib import Path
 
+import catalogue
 import jax
 import numpy as np
 import pytest
@@ -475,6 +476,32 @@ def test_bad_model_selection(tmp_path, capsys, models, extra, fit_extra, msg):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and msg in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", catalogue.REGISTERED)
+def test_every_model_is_a_comparison_pair_with_its_default_parameters(tmp_path, name):
+    """Every catalogued model (an azimuthal one with the parabola, an axial one with zik) in
+    ``[fit] models`` loads (no compile) as a pair fitting its default parameters, azimuthal then
+    axial, each a fittable input."""
+    az, ax = (name, "parabola") if catalogue.kind_of(name) == "azimuthal" else ("zik", name)
+    cal = fitting.load_calibration(_calibration_toml(tmp_path, f'[["{az}", "{ax}"]]'))
+    (pair,) = cal.comparison
+    assert pair.models == jaxdrum.models_from_names(az, ax)
+    assert pair.parameters == fitting.DEFAULT_PARAMETERS[az] + fitting.DEFAULT_PARAMETERS[ax]
+    assert set(pair.parameters) <= set(fitting.FITTABLE)
+
+
+@pytest.mark.parametrize("name", [n for n in catalogue.REGISTERED if catalogue.MODELS[n].out_of_range])
+def test_every_model_parameter_is_refused_to_a_pair_without_the_model(tmp_path, capsys, name):
+    """Each parameter of each catalogued model, fitted by the chord pair of a zik / chord
+    comparison: one line naming the parameter and the model, exit status 2, nothing written."""
+    for f in catalogue.MODELS[name].out_of_range:
+        path = _calibration_toml(tmp_path, ZIK_CHORD, "", f'[fit.chord]\nparameters = ["{f}"]\n')
+        out = tmp_path / "out"
+        assert main(["fit", str(path), "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"'{f}' is a parameter of the" in err and name in err, err
+        assert not out.exists()
 
 
 def test_single_fit_rejects_a_parameter_of_an_unselected_model(tmp_path, capsys):

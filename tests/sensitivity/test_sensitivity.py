@@ -13,6 +13,7 @@ import json
 import os
 from pathlib import Path
 
+import catalogue
 import jax
 import numpy as np
 import pytest
@@ -40,14 +41,7 @@ HELD = {
 
 #: the inputs the default models (Zik's Eq. [3], the paper's Eq. [2]) read: every field but the
 #: parameters of the other surface models (what ``sensitivities = "all"`` means for such a scene)
-OTHER_MODELS = (
-    "flux_coefficient",
-    "flux_exponent",
-    "wall_repose_angle",
-    "wall_decay_length",
-    "end_wall_friction",
-    "rheology_coefficient",
-)
+OTHER_MODELS = catalogue.parameters(exclude=("zik", "parabola"))  # from the registries
 ZIK_INPUTS = tuple(f for f in INPUT_FIELDS if f not in OTHER_MODELS)
 
 
