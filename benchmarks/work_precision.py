@@ -164,7 +164,7 @@ def take(inputs, idx):
 def fill_residual(settings, Lam, mu, alpha, d):
     """|fill - alpha| of the curve shot from the returned d with the scheme the lane used (the
     primary one: these runs have no fallback), re-evaluated rather than taken from the solve."""
-    scheme = _surface._primary(settings, jaxdrum.Zik())
+    scheme = _surface.primary(settings, jaxdrum.Zik())
     k = jnp.zeros((0,))
     G = jax.jit(jax.vmap(lambda d, L, m: _surface._features(d, L, m, k, scheme)[0]))(d, Lam, mu)
     return np.abs(np.asarray(G[:, _surface._FILL]) - np.asarray(alpha))

@@ -230,9 +230,9 @@ def unidentified_extra(fit: FitResult, extra: list[str]) -> list[str]:
     (the boundary parameter), that its fit does not identify: the identifiability diagnosis (flat
     direction, a bound of the range, Lambda only bounded), or a relative standard error above
     ``MAX_RELATIVE_STDERR``; each as "name (why)"."""
-    from ._fit import _lambda_field
+    from ._fit import lambda_field
 
-    boundary, _ = _lambda_field(fit.parameters)
+    boundary, _ = lambda_field(fit.parameters)
     out = []
     for f in extra:
         if f == boundary:

@@ -30,7 +30,7 @@ Two ensembles share this machinery (``[fit] starts = N``, ``[fit] bootstrap = B`
   spread compares with the scaled standard errors when chi^2 / dof > 1.
 
 **Batched fits.** An ensemble's fits run ``ENSEMBLE_LANES`` at a time as the lanes of one
-program: ``jax.vmap`` of the calibration's objective (``_objective._evaluate``: residuals,
+program: ``jax.vmap`` of the calibration's objective (``_objective.evaluate``: residuals,
 Jacobian, features, status of every experiment) over the lanes' parameters *and* data (a
 bootstrap lane has its own heights), exported once (``jax.export``, in the store of exported
 programs next to the compilation cache; ``jaxdrum._internal.lane_program``), so that cluster
@@ -61,7 +61,7 @@ import numpy as np
 import jaxdrum
 from jaxdrum._internal import cache_dir_for_workers, lane_program, worker_setup
 
-from ._objective import FEATURES, _evaluate, experiment_inputs, mask, model_curves, pack
+from ._objective import FEATURES, evaluate, experiment_inputs, mask, model_curves, pack
 from ._optimise import LM_GTOL, LM_XTOL, RCOND, damped_step, scaled_normal_equations
 from ._params import FITTABLE, physical_numpy, to_unconstrained
 
@@ -114,7 +114,7 @@ def _lane_program(fields, settings, models, shapes: tuple):
     the Jacobian differently (measured), which would break the bit-identity with the cluster's
     one-device tasks, and a chunk costs milliseconds (3 ms for the two-profile example) against
     about a minute's compile per extra device."""
-    ev = jax.vmap(functools.partial(_evaluate, fields=fields, settings=settings, models=models))
+    ev = jax.vmap(functools.partial(evaluate, fields=fields, settings=settings, models=models))
     treedef, leaf_shapes = shapes
     spec = [jax.ShapeDtypeStruct((ENSEMBLE_LANES,) + s, np.float64) for s in leaf_shapes]
     key = ("fit-ensemble", _fitting_digest(), fields, settings, models, str(treedef), leaf_shapes, ENSEMBLE_LANES)

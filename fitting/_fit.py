@@ -453,7 +453,7 @@ MAX_LN_LAMBDA_SE = 1.0
 LAMBDA_FIELDS = ("granular_viscosity", "flux_coefficient", "speed")
 
 
-def _lambda_field(fields, dlnlam_du=None) -> tuple[str | None, float]:
+def lambda_field(fields, dlnlam_du=None) -> tuple[str | None, float]:
     """(field, s): the fitted parameter that Lambda of every experiment scales with, and
     s = d ln Lambda / d u of it (u = ln of the parameter: -1 for eta and omega, +1 for
     Rajchenbach's C), taken from the fit's feature Jacobian ``dlnlam_du`` (E, p) where given; a
@@ -494,7 +494,7 @@ def lambda_bounds(cal: Calibration, evaluate, data, u, loss, unc, Lambda, dlnlam
     the fitted Lambda, or None).
     """
     out = {"flat": [], "fields": [], "warning": None, "lower_factor": None}
-    f, slope = _lambda_field(cal.parameters, dlnlam_du)
+    f, slope = lambda_field(cal.parameters, dlnlam_du)
     if f is None or not np.isfinite(loss) or not np.all(np.isfinite(Lambda)):
         return out  # (no Lambda to bound, e.g. the chord model's Lambda = infinity)
     if not unc.identifiable[cal.parameters.index(f)]:

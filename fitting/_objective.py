@@ -244,7 +244,7 @@ def _residual_fn(u0, feats0, data: ProblemData, fields, settings: SolverSettings
     return fn, True
 
 
-def _evaluate(u, data: ProblemData, fields, settings, models=DEFAULT_MODELS):
+def evaluate(u, data: ProblemData, fields, settings, models=DEFAULT_MODELS):
     feats, pullback, status = jax.vjp(lambda uu: _features(uu, data, fields, settings, models), u, has_aux=True)
     n_feat = feats.size
     (J_feat,) = jax.vmap(pullback)(jnp.eye(n_feat, dtype=feats.dtype).reshape((n_feat,) + feats.shape))
@@ -262,7 +262,7 @@ def _evaluate(u, data: ProblemData, fields, settings, models=DEFAULT_MODELS):
 
 
 def _build_objective(fields: tuple[str, ...], settings: SolverSettings = SolverSettings(), models=DEFAULT_MODELS):
-    return jax.jit(functools.partial(_evaluate, fields=fields, settings=settings, models=models))
+    return jax.jit(functools.partial(evaluate, fields=fields, settings=settings, models=models))
 
 
 _objective_cache = functools.cache(_build_objective)

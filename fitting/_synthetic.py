@@ -31,7 +31,7 @@ def model_heights(
     models = jaxdrum.Models() if models is None else models
     if models.axial != jaxdrum.Models().axial:
         return [
-            np.asarray(_profile_fn(models, settings)(x.as_arrays(), np.asarray(zi, float))) for x, zi in zip(inputs, z)
+            np.asarray(profile_fn(models, settings)(x.as_arrays(), np.asarray(zi, float))) for x, zi in zip(inputs, z)
         ]
     az = _solved(inputs, settings, models, "model_heights")
     return [
@@ -45,7 +45,7 @@ def model_heights(
 
 
 @functools.cache
-def _profile_fn(models, settings):
+def profile_fn(models, settings):
     """jit(x, z -> the heights of ``models.axial.profile(z, x, ...)``) (m above the drum bottom;
     NaN where a section fails to solve)."""
 

@@ -27,18 +27,16 @@ from ._azimuthal import (
     Rajchenbach,
     Taberlet,
     Zik,
+    azimuthal,
+    differentiable_curve,
     layer_profile,
+    solve_surface,
+    surface_curve,
+    surface_curve_at,
 )
-from ._batch import BatchedSimulator, batched_simulator, use_host_devices
-from ._cluster import Cluster
-from ._curve import curve_distance, differentiable_curve
 from ._errors import InputError
-from ._extract import FreeSurface, extract_free_surface
-from ._model import EFFECTS, SENSITIVITY_OUTPUTS, azimuthal, compiled_simulator, simulate
-from ._models import Models, models_from_names
-from ._netcdf import sweep_dataset, write_netcdf
-from ._output import results_dict, write_results
-from ._params import (
+from ._execution import BatchedSimulator, Cluster, batched_simulator, run_batched, use_host_devices
+from ._inputs import (
     ALIASES,
     GRAVITY,
     INPUT_FIELDS,
@@ -52,13 +50,12 @@ from ._params import (
     froude,
     regime,
     speed_from_fraction,
+    validate_inputs,
 )
-from ._particles import ParticleData, read_particle_data
-from ._run import Results, run_scene
-from ._scene import ACCURACY, Scene, load_scene, parse_scene, resolved_scene
-from ._setup import enable_compilation_cache
-from ._slope import slope_from_rhs, surface_slope
-from ._sobol import (
+from ._outputs import open_results, results_dict, stream_scene, sweep_dataset, write_netcdf, write_results
+from ._particles import FreeSurface, ParticleData, extract_free_surface, read_particle_data, write_free_surface
+from ._scene import ACCURACY, Results, Scene, load_scene, parse_scene, resolved_scene, run_scene
+from ._sensitivity import (
     SobolOptions,
     SobolResult,
     load_sensitivity_scene,
@@ -68,28 +65,25 @@ from ._sobol import (
     sobol_indices,
     write_sobol,
 )
-from ._stream import open_results, stream_scene
-from ._surface import (
+from ._setup import enable_compilation_cache
+from ._simulate import EFFECTS, SENSITIVITY_OUTPUTS, Models, compiled_simulator, models_from_names, simulate
+from ._solve import (
     STATUS_NAMES,
     AzimuthalSurface,
     SolverSettings,
     chord_distance,
-    solve_surface,
-    surface_curve,
-    surface_curve_at,
+    curve_distance,
+    slope_from_rhs,
+    surface_slope,
 )
-from ._surface_output import write_free_surface
-from ._sweep import run_batched
-from ._validate import validate_inputs
-
-__version__ = "0.1.0"
+from ._version import __version__ as __version__
 
 _PLOTS = ("plot_azimuthal", "plot_axial", "plot_sweep", "scene_figures")
 
 
 def __getattr__(name):  # plotting is imported on first use, so `import jaxdrum` stays light
     if name in _PLOTS:
-        from . import _plots
+        from ._outputs import plots as _plots
 
         return getattr(_plots, name)
     raise AttributeError(f"module 'jaxdrum' has no attribute {name!r}")

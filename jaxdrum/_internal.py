@@ -24,14 +24,20 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 
 from __future__ import annotations
 
-from ._batch import lane_program
-from ._cluster import Compute, add_cluster_arguments, cache_dir_for_workers, connect, parse_compute, worker_setup
 from ._dem import extract_surfaces
 from ._errors import closest, did_you_mean
-from ._output import atomic_output_dir, save_figures
+from ._execution import (
+    Compute,
+    add_cluster_arguments,
+    cache_dir_for_workers,
+    connect,
+    lane_program,
+    parse_compute,
+    worker_setup,
+)
+from ._inputs import INPUT_UNITS, OUTPUT_UNITS, SCENE_KEY, spelled
+from ._outputs import atomic_output_dir, save_figures
 from ._scene import INPUT_KEYS, read_toml
-from ._units import INPUT_UNITS, OUTPUT_UNITS, spelled
-from ._validate import SCENE_KEY
 
 __all__ = [
     "Compute",

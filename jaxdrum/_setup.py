@@ -36,3 +36,8 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     _CACHE_ENABLED = str(cache)
     return cache
+
+
+def enabled_cache_dir() -> str | None:
+    """The compilation-cache directory ``enable_compilation_cache`` enabled in this process, or None."""
+    return _CACHE_ENABLED

@@ -33,7 +33,7 @@ import pytest
 from reference import layer_groups, reference_layer_surface
 
 from jaxdrum import INPUT_FIELDS, FlowingLayer, Inputs, SolverSettings, Taberlet
-from jaxdrum._surface import _primary, solve_surface
+from jaxdrum._surface import primary, solve_surface
 from jaxdrum._validate import inputs_in_range
 from jaxdrum.cli import main
 
@@ -215,7 +215,7 @@ def test_taberlet_class_is_the_zero_inertia_law(layer):
     assert Taberlet().extra(inputs).shape == (0,)
 
     def shoot(law, k):
-        return law.shoot_branches(d, lam, inputs.friction, k, _primary(SETTINGS, law))[0]
+        return law.shoot_branches(d, lam, inputs.friction, k, primary(SETTINGS, law))[0]
 
     both = jax.jit(lambda: (shoot(Taberlet(), jnp.zeros((0,))), shoot(LAW, jnp.zeros((1,)))))()
     np.testing.assert_array_equal(np.asarray(both[0]), np.asarray(both[1]))

@@ -82,7 +82,7 @@ def test_fill_residual_reevaluated(result):
     """The fill is re-evaluated at the returned d with the scheme the lane was solved with."""
     for i in range(N_VALID):
         tier = int(result.fallback[i])
-        scheme = [S._primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][
+        scheme = [S.primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][
             tier
         ]
         G, ok = S._features(
@@ -112,7 +112,7 @@ def test_invalid_lane_reported_not_poisoning(result, batched):
 def test_two_stage_matches_newton():
     p = jnp.array([0.5, 0.3, 0.3])
     d0 = S.chord_distance(p[2])
-    d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S._primary(DEFAULT, ZIK), DEFAULT, 20, atol=1e-12))(p, d0)
+    d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S.primary(DEFAULT, ZIK), DEFAULT, 20, atol=1e-12))(p, d0)
     d2, G2, dG2, n2, ok2, _ = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT, ZIK))(p, d0)
     assert bool(ok2)
     assert abs(float(d1 - d2)) < 1e-12
@@ -236,7 +236,7 @@ def test_settings_validation(kw, match):
 def test_hard_lanes_do_not_depend_on_their_neighbours(result, batched):
     """Lanes solved by the adaptive tier step out of sync with each other (rejected steps); their
     results must still be bit-identical whatever the other lanes of the batch are (diffrax's
-    first-same-as-last reuse is switched off for adaptive solves: see ``_LaneIsolatedTerm``)."""
+    first-same-as-last reuse is switched off for adaptive solves: see ``LaneIsolatedTerm``)."""
     n_reg = len(REGULAR)
     alone = REGULAR + [HARD[0]] + [REGULAR[1]] * (len(HARD) - 1) + INVALID  # one hard lane only
     swapped = REGULAR + HARD[::-1] + INVALID  # the hard lanes in reverse order

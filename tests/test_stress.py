@@ -319,7 +319,7 @@ def refilled(solved):
     lam, mu = solved["Lambda"][:N_GRID], np.array([c["mu"] for c in CASES])
     tier = az["solver_tier"][:N_GRID]
     out = np.full(N_GRID, np.nan)
-    for t, scheme in enumerate(S._tier_schemes(SETTINGS, jaxdrum.Zik())):
+    for t, scheme in enumerate(S.tier_schemes(SETTINGS, jaxdrum.Zik())):
         lanes = np.nonzero(tier == t)[0]
         if lanes.size:
             fill = jax.jit(jax.vmap(lambda d, L, m: S._features(d, L, m, jnp.zeros((0,)), scheme)[0][S._FILL]))
@@ -502,7 +502,7 @@ def test_one_nonconverging_lane_leaves_the_others_bit_identical():
     its features (NaN, ``jaxdrum._run.withhold_unsolved``) while its raw last iterate is finite,
     and every other lane is bit-identical to the batch without it. Primary scheme only (no
     fallback tiers), forward mode: one small compile."""
-    from jaxdrum._run import _flatten, withhold_unsolved
+    from jaxdrum._run import flatten, withhold_unsolved
 
     fn = jaxdrum.compiled_simulator(
         ("azimuthal", "axial"), (), SolverSettings(fallback=False), 11, True, jaxdrum.Models(_MistypedZik())
@@ -524,7 +524,7 @@ def test_one_nonconverging_lane_leaves_the_others_bit_identical():
         f"(tol {SolverSettings().tol:g}), fill residual {az['fill_residual'][bad_lane]:.1e}, "
         f"{az['newton_steps'][bad_lane]} Newton steps"
     )
-    raw = _flatten({k: v for k, v in b.items() if k != "status"})
+    raw = flatten({k: v for k, v in b.items() if k != "status"})
     shown = withhold_unsolved(raw, status)
     for key in ("azimuthal.y_mid", "azimuthal.y_end", "azimuthal.x_end", "axial.V_disp", "axial.y_center"):
         assert np.isfinite(raw[key][bad_lane]) and np.isnan(shown[key][bad_lane]), key

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._azimuthal._public import azimuthal as solve_azimuthal  # the one place inputs become a surface
 from .._errors import InputError
 from ._base import AbstractAxialModel
 
@@ -62,8 +63,6 @@ class EndWall(AbstractAxialModel):
     n_sections: int = eqx.field(static=True, default=9)
 
     def profile(self, z, inputs, azimuthal, settings, surf):
-        from .._model import azimuthal as solve_azimuthal  # the one place inputs become a surface
-
         m = self.n_sections
         j = np.arange(m)
         nodes = jnp.asarray(0.5 * (1.0 + np.cos(np.pi * j / (m - 1))))

@@ -3,6 +3,7 @@
 from ._base import AbstractAzimuthalModel, AbstractFluxLaw
 from ._chord import Chord
 from ._layer import FlowingLayer, Taberlet, layer_profile
+from ._public import azimuthal, differentiable_curve, solve_surface, surface_curve, surface_curve_at
 from ._rajchenbach import Rajchenbach, overturn_coefficient
 from ._zik import Zik
 
@@ -18,6 +19,11 @@ __all__ = [
     "Rajchenbach",
     "Taberlet",
     "Zik",
+    "azimuthal",
+    "differentiable_curve",
     "layer_profile",
     "overturn_coefficient",
+    "solve_surface",
+    "surface_curve",
+    "surface_curve_at",
 ]

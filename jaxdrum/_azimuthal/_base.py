@@ -32,9 +32,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._curve import differentiable_curve
-from .._params import Inputs
-from .._surface import AzimuthalSurface, SolverSettings, solve_surface
+from .._inputs.params import Inputs
+from .._solve.curve import differentiable_curve
+from .._solve.surface import AzimuthalSurface, SolverSettings, solve_surface
 
 
 class AbstractAzimuthalModel(eqx.Module):

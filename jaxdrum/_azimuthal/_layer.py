@@ -111,7 +111,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._surface import _integrate, _LaneIsolatedTerm
+from .._solve.surface import LaneIsolatedTerm, integrate
 from ._base import AbstractFluxLaw
 
 #: shape factor <u^2> / <u>^2 of the layer's velocity profile (step 3 of the derivation)
@@ -208,8 +208,8 @@ def _field_nu(t, S, args):
 
 _TERM_ARC = dfx.ODETerm(_field_arc)
 _TERM_NU = dfx.ODETerm(_field_nu)
-_TERM_ARC_ISOLATED = _LaneIsolatedTerm(_field_arc)
-_TERM_NU_ISOLATED = _LaneIsolatedTerm(_field_nu)
+_TERM_ARC_ISOLATED = LaneIsolatedTerm(_field_arc)
+_TERM_NU_ISOLATED = LaneIsolatedTerm(_field_nu)
 
 
 class _LayerLaw(AbstractFluxLaw):
@@ -247,7 +247,7 @@ class _LayerLaw(AbstractFluxLaw):
             save_a = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[0]))
             save_b = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[1]))
         adaptive = scheme.n_arc is None
-        SA, ok_a = _integrate(
+        SA, ok_a = integrate(
             _TERM_ARC_ISOLATED if adaptive else _TERM_ARC,
             y0,
             (Lam, mu, J, sigma_A),
@@ -260,7 +260,7 @@ class _LayerLaw(AbstractFluxLaw):
         )
         SA_end = SA if n_save is None else SA[-1]
         nu_A = _pos((1.0 - SA_end[:, 0] ** 2 - SA_end[:, 1] ** 2) / Lam) ** (1.0 / 7.0)
-        SB, ok_b = _integrate(
+        SB, ok_b = integrate(
             _TERM_NU_ISOLATED if adaptive else _TERM_NU,
             SA_end,
             (Lam, mu, J, nu_A),
@@ -337,8 +337,8 @@ def layer_profile(inputs, settings=None, model=None, n_points: int = 201):
     """Solve the surface of ``inputs`` (SI) with ``model`` (``FlowingLayer()`` by default, or
     ``Taberlet()``) and return its flowing layer along the surface, toe to shoulder, as
     ``_LayerLaw.profile`` does, plus ``status`` and the solved ``surface`` (metres)."""
-    from .._model import azimuthal
-    from .._surface import SolverSettings
+    from .._solve.surface import SolverSettings
+    from ._public import azimuthal
 
     settings = SolverSettings() if settings is None else settings
     model = FlowingLayer() if model is None else model

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._params import Lambda
-from .._slope import slope_from_rhs
+from .._inputs.params import Lambda
+from .._solve.slope import slope_from_rhs
 from ._base import AbstractFluxLaw
 
 _MU_MAX = float(np.sqrt(3.0))

@@ -1,0 +1,14 @@
+"""Particle data: the readers (``readers``), free-surface extraction (``extract``) and writing a
+free surface (``surface_output``)."""
+
+from .extract import FreeSurface, extract_free_surface
+from .readers import ParticleData, read_particle_data
+from .surface_output import write_free_surface
+
+__all__ = [
+    "FreeSurface",
+    "ParticleData",
+    "extract_free_surface",
+    "read_particle_data",
+    "write_free_surface",
+]
