@@ -17,7 +17,7 @@ the two cores.
 
 Per-task overhead: 400 tasks of 8 cases each (about 1 ms of work), on the cluster and in-process.
 Chunk sizes: the in-process default (256 cases per device) and the cluster's default
-(``jaxdrum._cluster.CLUSTER_CHUNK``), which runs the same 256-lane programs (bit-identical).
+(``jaxdrum._execution.cluster.CLUSTER_CHUNK``), which runs the same 256-lane programs (bit-identical).
 Calibration ensembles: 64 bootstrap refits of the shipped two-profile example (``fitting``), in
 process and on the cluster. Peak memory: each streamed sweep runs in a subprocess of its own
 (``--memory N``), which reports its peak resident set (``VmHWM``).
@@ -59,7 +59,7 @@ def _scene(n: int, chunk: int):
 def _memory(n: int) -> None:
     """Child: a streamed in-process sweep of about n cases; prints JSON with its peak RSS."""
     import jaxdrum
-    from jaxdrum._stream import stream_scene
+    from jaxdrum._outputs.stream import stream_scene
 
     jaxdrum.enable_compilation_cache()
     scene = _scene(n, 2048)
@@ -124,9 +124,9 @@ def main() -> None:
     jaxdrum.use_host_devices()
     import jax
 
-    from jaxdrum._batch import batched_simulator
-    from jaxdrum._cluster import CLUSTER_CHUNK, Cluster, Program, run_batched_on
-    from jaxdrum._sweep import run_batched
+    from jaxdrum._execution.batch import batched_simulator
+    from jaxdrum._execution.cluster import CLUSTER_CHUNK, Cluster, Program, run_batched_on
+    from jaxdrum._execution.sweep import run_batched
 
     jaxdrum.enable_compilation_cache()
     n = 1 << (15 if args.quick else 17)
@@ -185,7 +185,7 @@ def main() -> None:
     print(ensembles, flush=True)
     # the streaming client's own cost per case: one block of 65,536 cases (real outputs, tiled)
     # turned into a Dataset and written to a Zarr store
-    from jaxdrum._stream import _block_dataset, _create_store, _write_block
+    from jaxdrum._outputs.stream import _block_dataset, _create_store, _write_block
 
     big = _scene(1 << 16, 2048)
     raw = jax_tree_map(
@@ -269,7 +269,7 @@ def jax_leaves(x):
 
 
 def _report(rows, overhead, ensembles, mem, load0, load1, quick) -> None:
-    from jaxdrum._cluster import CLUSTER_CHUNK
+    from jaxdrum._execution.cluster import CLUSTER_CHUNK
 
     big = CLUSTER_CHUNK
     b = rows[big]

@@ -67,7 +67,7 @@ def write_input(work: Path, revolutions: float, ranks: int, same_friction: bool 
     """The in.drum ``jaxdrum dem`` writes for this scene (``lammps_input`` of its ``dem_setup``)."""
     sys.path.insert(0, str(ROOT))
     from jaxdrum import load_scene
-    from jaxdrum._dem import dem_setup, lammps_input
+    from jaxdrum._dem.driver import dem_setup, lammps_input
 
     scene = work / "scene.toml"
     scene.write_text(scene_text(revolutions, ranks, same_friction))
@@ -89,7 +89,7 @@ def run_jaxdrum(work: Path, revolutions: float, ranks: int, same_friction: bool 
 
 def run_lmp(work: Path, infile: Path, ranks: int) -> tuple[dict, float]:
     sys.path.insert(0, str(ROOT))
-    from jaxdrum._lammps import mpirun_command
+    from jaxdrum._dem.lammps import mpirun_command
 
     d = work / "lmp"
     d.mkdir()

@@ -289,7 +289,7 @@ class Bench:
     def presets(self):
         """The scene presets (``[simulate] accuracy``, ``jaxdrum run --accuracy``) as users get
         them: fallback on, their own error-estimate tolerance."""
-        from jaxdrum._scene import ACCURACY
+        from jaxdrum._scene.scene import ACCURACY
 
         print("accuracy presets (fallback on):")
         for name, st in ACCURACY.items():
@@ -800,8 +800,8 @@ def _speed_child(sizes: list[int]) -> None:
     device per core; one JSON line per row."""
     n_dev = jaxdrum.use_host_devices()
     jaxdrum.enable_compilation_cache()
-    from jaxdrum._batch import CALLS
-    from jaxdrum._scene import CHUNK_PER_DEVICE
+    from jaxdrum._execution.batch import CALLS
+    from jaxdrum._scene.scene import CHUNK_PER_DEVICE
 
     chunk = CHUNK_PER_DEVICE * n_dev
     effects = ("azimuthal",)

@@ -30,11 +30,11 @@ def no_compile(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("compiled_simulator reached: validation did not stop the run")
 
-    for module in (jaxdrum, jaxdrum._model):
+    for module in (jaxdrum, jaxdrum._simulate.simulator):
         monkeypatch.setattr(module, "compiled_simulator", refuse)
-    for module in (jaxdrum, jaxdrum._batch, jaxdrum._run):
+    for module in (jaxdrum, jaxdrum._execution.batch, jaxdrum._scene.run):
         monkeypatch.setattr(module, "batched_simulator", refuse)
-    from jaxdrum._model import _TRACE_COUNTS
+    from jaxdrum._trace import TRACE_COUNTS as _TRACE_COUNTS
 
     before = dict(_TRACE_COUNTS)
     yield

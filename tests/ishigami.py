@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from jaxdrum._sobol import Model
+from jaxdrum._sensitivity.sobol import Model
 
 #: Published indices of the Ishigami function with a = 7, b = 0.1, inputs uniform on [-pi, pi]
 #: (Ishigami & Homma 1990; as tabulated e.g. by Saltelli et al. 2010), to 4 digits.

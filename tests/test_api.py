@@ -1,6 +1,8 @@
 """The public API a user can trust (issue 13, item 12): no test helpers or instrumentation in it,
 one "did you mean" helper, one table of units, one place a critical-speed fraction becomes omega,
-and ``fitting`` on jaxdrum's public API plus the one documented internal module ``jaxdrum._internal``.
+and ``fitting`` on jaxdrum's public API plus the one documented internal module ``jaxdrum._internal``;
+and an acyclic import graph (issue 22): no import circles and no module importing another module's
+underscore names, over every import of jaxdrum/ and fitting/ (those inside functions included).
 
 The structural checks read the source with ``ast`` (so they fail when a second copy is written);
 the numerical ones compare ``critical_speed`` on floats, NumPy and (traced) JAX arrays bit for bit.
@@ -24,7 +26,7 @@ import fitting
 import jaxdrum
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = sorted((ROOT / "jaxdrum").glob("*.py")) + sorted((ROOT / "fitting").rglob("*.py"))
+SOURCES = sorted((ROOT / "jaxdrum").rglob("*.py")) + sorted((ROOT / "fitting").rglob("*.py"))
 
 
 def _tree(path: Path) -> ast.Module:
@@ -56,6 +58,115 @@ def test_fitting_uses_only_the_public_api_and_jaxdrum_internal():
         assert "jaxdrum._" not in path.read_text().replace("jaxdrum._internal", ""), path.name
 
 
+def _import_graph(root: Path) -> tuple[dict[str, set[str]], list[str]]:
+    """The import graph of jaxdrum/ and fitting/ under ``root`` (module -> modules it imports, every
+    ``import`` and ``from`` of the file, those inside functions included, relative ones resolved),
+    and the private cross-imports (``importer <- module.name``: an underscore name of another module;
+    a package importing from its own submodules, as an ``__init__`` re-exporting, is fine)."""
+    files = {}
+    for pkg in ("jaxdrum", "fitting"):
+        for path in sorted((root / pkg).rglob("*.py")):
+            parts = path.relative_to(root).with_suffix("").parts
+            if parts[:2] == ("fitting", "data"):  # scripts that regenerate the data sets
+                continue
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            files[name] = path
+    edges: dict[str, set[str]] = {m: set() for m in files}
+    private = []
+    for mod, path in files.items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        for node in ast.walk(_tree(path)):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    parts = a.name.split(".")
+                    for k in range(len(parts), 0, -1):  # import a.b.c: the deepest module we hold
+                        if ".".join(parts[:k]) in files:
+                            edges[mod].add(".".join(parts[:k]))
+                            break
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                for a in node.names:
+                    sub = f"{target}.{a.name}"
+                    if sub in files:  # from package import submodule
+                        edges[mod].add(sub)
+                    elif target in files:
+                        edges[mod].add(target)
+                        own = path.name == "__init__.py" and target.startswith(mod + ".")
+                        if a.name.startswith("_") and not a.name.startswith("__") and target != mod and not own:
+                            private.append(f"{mod} <- {target}.{a.name}")
+    edges = {m: t - {m} for m, t in edges.items()}
+    return edges, private
+
+
+def _circles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan's algorithm, iterative), less
+    the normal idiom of a package and one of its own submodules importing each other."""
+    index, low, on, stack, out, counter = {}, {}, set(), [], [], [0]
+    for start in sorted(edges):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(edges[start])))]
+        index[start] = low[start] = counter[0]
+        counter[0] += 1
+        stack.append(start)
+        on.add(start)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = counter[0]
+                    counter[0] += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(edges[w]))))
+                elif w in on:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > 2 or (len(comp) == 2 and not any(a.startswith(b + ".") for a in comp for b in comp)):
+                    out.append(sorted(comp))
+    return out
+
+
+def test_import_graph_has_no_circles_and_no_private_cross_imports():
+    edges, private = _import_graph(ROOT)
+    assert len(edges) > 60 and "jaxdrum._azimuthal._zik" in edges, sorted(edges)  # it read the whole tree
+    assert not _circles(edges), _circles(edges)
+    assert not private, private
+    # the layers: the solve knows no model family, the model families no driver
+    solve = {t for m, ts in edges.items() if m.startswith("jaxdrum._solve") for t in ts}
+    assert not {t for t in solve if not t.startswith(("jaxdrum._solve", "jaxdrum._errors"))}, solve
+
+
+def test_the_import_graph_check_can_fail(tmp_path):
+    """The check finds a circle through a lazy import and a private name imported across modules."""
+    pkg = tmp_path / "jaxdrum"
+    (pkg / "_sub").mkdir(parents=True)
+    (tmp_path / "fitting").mkdir()
+    (pkg / "__init__.py").write_text("from ._a import f\n")
+    (pkg / "_a.py").write_text("def f():\n    from ._sub.b import _g\n    return _g()\n")
+    (pkg / "_sub" / "__init__.py").write_text("from .b import h\n")
+    (pkg / "_sub" / "b.py").write_text("from .. import _a\n\ndef _g():\n    return 1\n\ndef h():\n    return _a\n")
+    edges, private = _import_graph(tmp_path)
+    assert _circles(edges) == [["jaxdrum._a", "jaxdrum._sub.b"]]
+    assert private == ["jaxdrum._a <- jaxdrum._sub.b._g"]
+
+
 def test_one_did_you_mean_helper():
     users = [str(p.relative_to(ROOT)) for p in SOURCES if "difflib" in _imported_modules(_tree(p))]
     assert users == ["jaxdrum/_errors.py"], users
@@ -85,15 +196,15 @@ def _string_dict_values(tree: ast.Module) -> set[str]:
 
 
 def test_one_table_of_units():
-    """Unit strings as dict values (a units table) appear in jaxdrum/_units.py only, and every
+    """Unit strings as dict values (a units table) appear in jaxdrum/_inputs/units.py only, and every
     table that shows units agrees with it."""
     for path in SOURCES:
-        if path != ROOT / "jaxdrum" / "_units.py":
+        if path != ROOT / "jaxdrum" / "_inputs" / "units.py":
             hits = _string_dict_values(_tree(path)) & {"kg/m^3", "Pa s", "m/s^2", "rad/s"}
             assert not hits, (path.name, hits)
-    from jaxdrum._netcdf import KEY_UNITS, output_units
-    from jaxdrum._units import INPUT_UNITS, OUTPUT_UNITS
-    from jaxdrum._validate import RANGES
+    from jaxdrum._inputs.units import INPUT_UNITS, OUTPUT_UNITS
+    from jaxdrum._inputs.validate import RANGES
+    from jaxdrum._outputs.netcdf import KEY_UNITS, output_units
 
     assert set(INPUT_UNITS) == set(jaxdrum.INPUT_FIELDS) | {"critical_speed_fraction"}
     for f in jaxdrum.INPUT_FIELDS:
@@ -137,7 +248,7 @@ def _sqrt_of_gravity_over_radius(tree: ast.Module) -> list[int]:
 def test_one_place_turns_a_critical_speed_fraction_into_omega():
     found = {str(p.relative_to(ROOT)): _sqrt_of_gravity_over_radius(_tree(p)) for p in SOURCES}
     found = {k: v for k, v in found.items() if v}
-    assert list(found) == ["jaxdrum/_params.py"] and len(found["jaxdrum/_params.py"]) == 1, found
+    assert list(found) == ["jaxdrum/_inputs/params.py"] and len(found["jaxdrum/_inputs/params.py"]) == 1, found
 
 
 @pytest.mark.parametrize("R,g", [(0.238, 9.81), (0.1, 3.7), (0.731, 9.81), (1e-3, 24.79), (3.0, 1.62)])

@@ -1,5 +1,5 @@
-"""The host-level batched driver (``jaxdrum._batch``) and the store of exported programs
-(``jaxdrum._exported``).
+"""The host-level batched driver (``jaxdrum._execution.batch``) and the store of exported programs
+(``jaxdrum._execution.exported``).
 
 The driver runs the primary (fixed-step) tier on a whole chunk and re-solves only the lanes it
 leaves unsolved with the fallback tiers; the reference is the pure, in-graph program
@@ -20,8 +20,9 @@ import pytest
 from test_stress import IDS, SETTINGS, _physical_inputs
 
 import jaxdrum
-from jaxdrum import _batch, _exported
-from jaxdrum._params import INPUT_FIELDS, Inputs
+from jaxdrum._execution import batch as _batch
+from jaxdrum._execution import exported as _exported
+from jaxdrum._inputs.params import INPUT_FIELDS, Inputs
 
 ROOT = Path(__file__).resolve().parents[1]
 EFFECTS = ("azimuthal",)
@@ -158,9 +159,10 @@ import numpy as np
 import jaxdrum
 n = jaxdrum.use_host_devices()
 jaxdrum.enable_compilation_cache(sys.argv[1])
-from jaxdrum import _batch, _exported
-from jaxdrum._model import _TRACE_COUNTS
-from jaxdrum._surface import SolverSettings
+from jaxdrum._execution import batch as _batch
+from jaxdrum._execution import exported as _exported
+from jaxdrum._trace import TRACE_COUNTS as _TRACE_COUNTS
+from jaxdrum._solve.surface import SolverSettings
 x = dict(np.load(sys.argv[2]))
 settings = SolverSettings(**json.loads(sys.argv[3]))
 out = jaxdrum.batched_simulator(("azimuthal",), (), settings, 101, True, None, 2)(jaxdrum.Inputs(**x))

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from jaxdrum._errors import InputError
-from jaxdrum._scene import CASES_FILE, load_scene, parse_scene, read_case_table, resolved_scene
+from jaxdrum._scene.scene import CASES_FILE, load_scene, parse_scene, read_case_table, resolved_scene
 from jaxdrum.cli import main
 
 SETTINGS = """

@@ -69,7 +69,7 @@ mode = "grid"
 
 
 def test_accuracy_flag_overrides_the_scene(tmp_path, table1_out):
-    from jaxdrum._scene import ACCURACY
+    from jaxdrum._scene.scene import ACCURACY
 
     out = tmp_path / "fast"
     assert main(["run", "--accuracy", "fast", "--no-figures", "--out", str(out), "-q"]) == 0
@@ -98,7 +98,7 @@ def test_resolved_scene_round_trips_every_setting(preset):
     same compiled program)."""
     import dataclasses
 
-    from jaxdrum._scene import ACCURACY, load_scene, parse_scene, resolved_scene
+    from jaxdrum._scene.scene import ACCURACY, load_scene, parse_scene, resolved_scene
 
     for settings in (
         ACCURACY[preset],

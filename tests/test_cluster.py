@@ -1,4 +1,4 @@
-"""Batched jobs on a Dask cluster (jaxdrum._cluster) and streamed, resumable output (jaxdrum._stream).
+"""Batched jobs on a Dask cluster (jaxdrum._execution.cluster) and streamed, resumable output (jaxdrum._outputs.stream).
 
 The reference is the in-process run of the same scene (``run_scene`` without a cluster, the
 path every other test checks against SciPy): cluster and streamed results must equal it bit for
@@ -21,11 +21,11 @@ import pytest
 
 import jaxdrum
 import jaxdrum.cli
-from jaxdrum import _cluster
-from jaxdrum._batch import batched_simulator
-from jaxdrum._cluster import Cluster, Program, parse_compute, run_batched_on
-from jaxdrum._run import simulator_args
-from jaxdrum._stream import open_results, stream_dir, stream_scene
+from jaxdrum._execution import cluster as _cluster
+from jaxdrum._execution.batch import batched_simulator
+from jaxdrum._execution.cluster import Cluster, Program, parse_compute, run_batched_on
+from jaxdrum._outputs.stream import open_results, stream_dir, stream_scene
+from jaxdrum._scene.run import simulator_args
 
 pytest.importorskip("distributed")
 pytest.importorskip("zarr")
@@ -98,7 +98,7 @@ def test_cluster_bit_identical_and_compiles_once_per_worker(scene, reference, cl
 
 
 def _set_program_lanes(n):
-    from jaxdrum import _batch
+    from jaxdrum._execution import batch as _batch
 
     _batch.PROGRAM_LANES = n
 
@@ -108,7 +108,7 @@ def test_worker_holding_two_devices(scene, monkeypatch):
     task over them (a task of 16 cases as two 8-lane programs, one per device, with
     ``PROGRAM_LANES = 8`` set on the worker): the bits of the in-process run of the same
     programs one after the other on one device."""
-    from jaxdrum import _batch
+    from jaxdrum._execution import batch as _batch
 
     monkeypatch.setattr(_batch, "PROGRAM_LANES", 8)
     program = Program(batched_simulator, simulator_args(scene))
@@ -118,7 +118,7 @@ def test_worker_holding_two_devices(scene, monkeypatch):
         c.client.run(_set_program_lanes, 8)
         got = run_batched_on(c, program, scene.inputs(), 16, progress=False)
         devices = c.client.run(lambda: __import__("jax").local_device_count())
-        calls = c.client.run(lambda: dict(__import__("jaxdrum._batch", fromlist=["CALLS"]).CALLS))
+        calls = c.client.run(lambda: dict(__import__("jaxdrum._execution.batch", fromlist=["CALLS"]).CALLS))
     assert list(devices.values()) == [2]
     assert next(iter(calls.values())).get(("primary", 8, 2), 0) == 2  # two tasks, each one sharded call
     for a, b in zip(jax.tree_util.tree_leaves(reference), jax.tree_util.tree_leaves(got)):
@@ -254,7 +254,7 @@ def _assert_store_equals(reference, path):
     for k, v in reference.outputs.items():
         assert ds[k].shape == reference.scene.grid_shape
         assert np.asarray(ds[k].values).reshape(-1).tobytes() == v.tobytes(), k
-        assert ds[k].attrs["units"] == jaxdrum._netcdf.output_units(k)
+        assert ds[k].attrs["units"] == jaxdrum._outputs.netcdf.output_units(k)
     assert ds["status"].values.reshape(-1).tolist() == reference.status.tolist()
     for k in reference.scene.sweep:
         assert ds[k].values.tolist() == reference.scene.sweep[k]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxdrum
-from jaxdrum._model import _TRACE_COUNTS
+from jaxdrum._trace import TRACE_COUNTS as _TRACE_COUNTS
 
 R_TABLE1 = 0.238
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from jaxdrum import load_scene, parse_scene
-from jaxdrum._dem import DEM_KEYS, dem_setup, lammps_input, parse_dem_table, rayleigh_time
+from jaxdrum._dem.driver import DEM_KEYS, dem_setup, lammps_input, parse_dem_table, rayleigh_time
 from jaxdrum.cli import main
 
 SMALL = """
@@ -138,7 +138,7 @@ def test_input_script_walls_rotation_and_friction(tmp_path):
 
 # ------------------------------------------------------------------ a short LAMMPS run
 def _lammps_or_skip():
-    from jaxdrum._lammps import lammps_available
+    from jaxdrum._dem.lammps import lammps_available
 
     ok, why = lammps_available()
     if not ok:
@@ -368,7 +368,7 @@ def test_readme_dem_table_is_the_committed_data():
 
 def test_mpirun_child_finds_the_wheel_mpi_library():
     """For ranks > 1 the `lmp` child gets the mpich wheel's library folder on its LD_LIBRARY_PATH."""
-    from jaxdrum._lammps import mpi_library_dir, mpirun_command
+    from jaxdrum._dem.lammps import mpi_library_dir, mpirun_command
 
     d = mpi_library_dir()
     if d is None:

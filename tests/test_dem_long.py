@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from jaxdrum import load_scene
-from jaxdrum._dem import dem_setup, lammps_input
+from jaxdrum._dem.driver import dem_setup, lammps_input
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,7 +69,7 @@ ranks = 1
 
 
 def _lammps_or_skip():
-    from jaxdrum._lammps import lammps_available
+    from jaxdrum._dem.lammps import lammps_available
 
     ok, why = lammps_available()
     if not ok:
@@ -195,13 +195,13 @@ axial_feature = "y_mid"
 
 # ------------------------------------------------------------------ interrupting
 def _descendants(pid):
-    from jaxdrum._dem import _descendants as desc
+    from jaxdrum._dem.driver import _descendants as desc
 
     return desc(pid)
 
 
 def _alive(pid):
-    from jaxdrum._dem import _alive as alive
+    from jaxdrum._dem.driver import _alive as alive
 
     return alive(pid)
 
@@ -259,8 +259,8 @@ def test_campaign_on_two_workers_is_bit_identical_to_one_after_the_other(tmp_pat
     assert main(["dem", str(scene), "--out", str(seq), "-q", "--no-extract"]) == 0
     # on two workers, one of them killed (SIGKILL) while it runs its case: Dask runs it again
     from jaxdrum import Cluster
-    from jaxdrum._dem import run_campaign
-    from jaxdrum._scene import read_toml
+    from jaxdrum._dem.driver import run_campaign
+    from jaxdrum._scene.scene import read_toml
 
     with Cluster(workers=2) as cluster:
         client = cluster.client

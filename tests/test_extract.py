@@ -18,7 +18,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 import jaxdrum
-from jaxdrum._output import MARKER  # the output directory's marker file
+from jaxdrum._outputs.results import MARKER  # the output directory's marker file
 from jaxdrum.cli import main
 
 pytest.importorskip("skimage")

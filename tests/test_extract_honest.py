@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import jaxdrum
-from jaxdrum._extract import _lag1
+from jaxdrum._particles.extract import _lag1
 
 pytest.importorskip("skimage")
 
@@ -184,7 +184,7 @@ def test_photo_profile_is_end_wall(tmp_path):
     from skimage import io
 
     from fitting._profile import read_azimuthal_profile
-    from jaxdrum._particles import read_image
+    from jaxdrum._particles.readers import read_image
 
     n, rpx = 406, 203.0
     c = (n - 1) / 2

@@ -23,7 +23,7 @@ import pytest
 
 import fitting
 import jaxdrum
-from jaxdrum._output import MARKER  # the output directory's marker file
+from jaxdrum._outputs.results import MARKER  # the output directory's marker file
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -650,7 +650,7 @@ def test_objective_flags_an_experiment_without_derivatives(example, monkeypatch)
     """An experiment whose solve converges but whose Jacobian is not finite (injected: NaN) is not
     ok for the fit (status derivative_non_finite, so the evaluation is rejected and a failing start
     is reported), instead of contributing a silent zero gradient."""
-    from jaxdrum import _surface as S
+    from jaxdrum._solve import surface as S
 
     real = S._jacobian
     monkeypatch.setattr(S, "_jacobian", lambda d, p, settings, tier, law: real(d, p, settings, tier, law) * jnp.nan)

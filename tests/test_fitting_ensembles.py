@@ -27,7 +27,7 @@ import pytest
 import fitting
 from fitting import _ensemble
 from fitting._objective import compiled_objective, pack
-from jaxdrum._output import MARKER
+from jaxdrum._outputs.results import MARKER
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

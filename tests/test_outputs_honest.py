@@ -17,8 +17,8 @@ import pytest
 
 from jaxdrum._azimuthal import AZIMUTHAL_MODELS
 from jaxdrum._errors import InputError
-from jaxdrum._run import KEPT_FOR_UNSOLVED
-from jaxdrum._scene import SWEEPABLE, load_scene, parse_scene, resolved_scene
+from jaxdrum._scene.run import KEPT_FOR_UNSOLVED
+from jaxdrum._scene.scene import SWEEPABLE, load_scene, parse_scene, resolved_scene
 from jaxdrum.cli import main
 
 SCENE = """
@@ -110,7 +110,7 @@ def test_the_sweep_figure_marks_unsolved_lanes(runs):
     import matplotlib.pyplot as plt
 
     from jaxdrum import run_scene
-    from jaxdrum._plots import plot_sweep
+    from jaxdrum._outputs.plots import plot_sweep
 
     for keep in (False, True):
         scene = dataclasses.replace(load_scene(runs / "scene.toml"), keep_unsolved=keep)
@@ -128,7 +128,7 @@ def test_the_sweep_figure_marks_unsolved_lanes(runs):
 
 
 def test_a_streamed_run_withholds_them_too(runs, tmp_path):
-    from jaxdrum._stream import open_results
+    from jaxdrum._outputs.stream import open_results
 
     assert main(["run", str(runs / "scene.toml"), "--stream", "-q", "--out", str(tmp_path / "s")]) == 0
     ds = open_results(tmp_path / "s")

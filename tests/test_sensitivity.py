@@ -20,7 +20,7 @@ from ishigami import ISHIGAMI_INDICES, ishigami_indices, ishigami_model
 
 import jaxdrum
 from jaxdrum import INPUT_FIELDS, Inputs
-from jaxdrum._output import MARKER  # the output directory's marker file
+from jaxdrum._outputs.results import MARKER  # the output directory's marker file
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"

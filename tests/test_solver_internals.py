@@ -1,4 +1,4 @@
-"""Internals of the shooting solve (jaxdrum/_surface.py): the two-stage root find, the error
+"""Internals of the shooting solve (jaxdrum/_solve/surface.py): the two-stage root find, the error
 estimate, the fallback tiers and their gating, lane isolation under vmap, the implicit-function
 derivatives, and the sampled curve.
 
@@ -16,7 +16,7 @@ from reference import reference_surface
 
 import jaxdrum
 from jaxdrum import SolverSettings, solve_surface
-from jaxdrum import _surface as S
+from jaxdrum._solve import surface as S
 
 ZIK = jaxdrum.Zik()
 
@@ -82,9 +82,7 @@ def test_fill_residual_reevaluated(result):
     """The fill is re-evaluated at the returned d with the scheme the lane was solved with."""
     for i in range(N_VALID):
         tier = int(result.fallback[i])
-        scheme = [S.primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][
-            tier
-        ]
+        scheme = [S.primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][tier]
         G, ok = S._features(
             jnp.asarray(result.inflection_distance[i]),
             jnp.asarray(CASES[i][0]),

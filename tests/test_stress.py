@@ -312,7 +312,7 @@ def refilled(solved):
     """The fill of each returned curve, integrated again here from its reported inflection
     distance with the scheme of the tier that solved it (one vmapped call per tier): what the
     solver reports as ``fill`` must be this measurement, not the root find's extrapolation."""
-    from jaxdrum import _surface as S
+    from jaxdrum._solve import surface as S
 
     az = solved["azimuthal"]
     d = az["inflection_distance"][:N_GRID] / np.array([c["R"] for c in CASES])
@@ -488,7 +488,7 @@ class _MistypedZik(jaxdrum.AbstractFluxLaw):
         return (s - mu) * (1.0 + s * s)
 
     def slope(self, c, mu, k):
-        from jaxdrum._slope import slope_from_rhs
+        from jaxdrum._solve.slope import slope_from_rhs
 
         return slope_from_rhs(c, mu)
 
@@ -499,10 +499,10 @@ class _MistypedZik(jaxdrum.AbstractFluxLaw):
 def test_one_nonconverging_lane_leaves_the_others_bit_identical():
     """A lane of a user-written law that cannot be solved (its F' disagrees with its F, see
     ``_MistypedZik``) in a batch of lanes that solve: its status is not ok, ``Results`` withholds
-    its features (NaN, ``jaxdrum._run.withhold_unsolved``) while its raw last iterate is finite,
+    its features (NaN, ``jaxdrum._scene.run.withhold_unsolved``) while its raw last iterate is finite,
     and every other lane is bit-identical to the batch without it. Primary scheme only (no
     fallback tiers), forward mode: one small compile."""
-    from jaxdrum._run import flatten, withhold_unsolved
+    from jaxdrum._scene.run import flatten, withhold_unsolved
 
     fn = jaxdrum.compiled_simulator(
         ("azimuthal", "axial"), (), SolverSettings(fallback=False), 11, True, jaxdrum.Models(_MistypedZik())

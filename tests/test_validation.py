@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 import jaxdrum
-import jaxdrum._output
-import jaxdrum._plots
+import jaxdrum._outputs.plots
+import jaxdrum._outputs.results
 from jaxdrum import InputError, Inputs, validate_inputs
-from jaxdrum._params import REGIME_BOUNDS, WARNINGS, validity_warnings
-from jaxdrum._validate import RANGES, inputs_in_range
+from jaxdrum._inputs.params import REGIME_BOUNDS, WARNINGS, validity_warnings
+from jaxdrum._inputs.validate import RANGES, inputs_in_range
 from jaxdrum.cli import main
 
 WC = math.sqrt(9.81 / 0.238)  # critical speed of Table I, rad/s
@@ -484,7 +484,7 @@ def _figures_fail(results):
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
-    monkeypatch.setattr(jaxdrum._plots, "scene_figures", _figures_fail)
+    monkeypatch.setattr(jaxdrum._outputs.plots, "scene_figures", _figures_fail)
     out = tmp_path / "out"
     with pytest.raises(RuntimeError, match="figure writer failed"):
         jaxdrum.write_results(_fake_results(), out)
@@ -499,7 +499,7 @@ def test_failed_write_keeps_previous_results(tmp_path, monkeypatch):
     def disk_full(*args):
         raise OSError("disk full")
 
-    monkeypatch.setattr(jaxdrum._output, "write_csv", disk_full)
+    monkeypatch.setattr(jaxdrum._outputs.results, "write_csv", disk_full)
     with pytest.raises(OSError, match="disk full"):
         jaxdrum.write_results(_fake_results(jaxdrum.parse_scene({"operation": {"fill": 0.2}})), out, figures=False)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
@@ -509,7 +509,7 @@ def test_failed_write_keeps_previous_results(tmp_path, monkeypatch):
 def test_cli_failure_mid_write_leaves_nothing(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(jaxdrum, "run_scene", lambda scene, progress=None: _fake_results(scene))
     monkeypatch.setattr(jaxdrum, "enable_compilation_cache", lambda *a: None)
-    monkeypatch.setattr(jaxdrum._plots, "scene_figures", _figures_fail)
+    monkeypatch.setattr(jaxdrum._outputs.plots, "scene_figures", _figures_fail)
     out = tmp_path / "out"
     with pytest.raises(RuntimeError, match="figure writer failed"):
         main(["run", "--out", str(out), "-q"])
@@ -599,8 +599,8 @@ def test_run_scene_attaches_regime_and_warnings(monkeypatch):
             "azimuthal": {"y_end": np.zeros(n)},
         }
 
-    monkeypatch.setattr(jaxdrum._run, "batched_simulator", lambda *a: None)
-    monkeypatch.setattr(jaxdrum._run, "run_batched", fake_batched)
+    monkeypatch.setattr(jaxdrum._scene.run, "batched_simulator", lambda *a: None)
+    monkeypatch.setattr(jaxdrum._scene.run, "run_batched", fake_batched)
     res = jaxdrum.run_scene(jaxdrum.parse_scene({"sweep": {"operation.critical_speed_fraction": [0.005, 0.85]}}))
     assert list(res.regime) == ["slumping", "cataracting"]
     assert res.warnings == [("slumping",), ("cataracting",)]
@@ -633,13 +633,13 @@ def test_a_directory_jaxdrum_did_not_write_is_not_replaced(tmp_path, capsys):
 _KILLED_WRITER = """
 import os, sys, time
 sys.path.insert(0, {tests!r})
-import jaxdrum, jaxdrum._output
+import jaxdrum, jaxdrum._outputs.results
 from test_validation import _fake_results
 out, flag, where = sys.argv[1], sys.argv[2], sys.argv[3]
 def stall():
     open(flag, "w").close()
     time.sleep(60)  # killed here
-real_csv, real_replace = jaxdrum._output.write_csv, os.replace
+real_csv, real_replace = jaxdrum._outputs.results.write_csv, os.replace
 def slow_csv(results, path):  # mid-write: half a file written
     real_csv(results, path)
     with open(path, "a") as fh:
@@ -649,7 +649,7 @@ def slow_replace(a, b):  # between two renames of the swap
     real_replace(a, b)
     stall()
 if where == "csv":
-    jaxdrum._output.write_csv = slow_csv
+    jaxdrum._outputs.results.write_csv = slow_csv
 else:
     os.replace = slow_replace
 jaxdrum.write_results(_fake_results(jaxdrum.parse_scene({{"operation": {{"fill": 0.2}}}})), out, figures=False)
@@ -687,6 +687,6 @@ def test_run_killed_mid_write_leaves_one_whole_run(tmp_path, where):
     if after != before:  # then the new run, whole: its json and csv, from the same run
         assert where == "swap" and not flag.exists(), "killed mid-write, yet the directory changed"
         assert json.loads(after["results.json"])["scene"]["operation"]["fill"] == 0.2
-        new = jaxdrum._output.results_dict(_fake_results(jaxdrum.parse_scene({"operation": {"fill": 0.2}})))
+        new = jaxdrum._outputs.results.results_dict(_fake_results(jaxdrum.parse_scene({"operation": {"fill": 0.2}})))
         assert json.loads(after["results.json"]) == json.loads(json.dumps(new))
         assert b"0.2" in after["results.csv"].splitlines()[1]
