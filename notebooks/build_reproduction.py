@@ -2,10 +2,9 @@
 
 Run: python notebooks/build_reproduction.py
 """
-from pathlib import Path
-
 import nbformat as nbf
 from nbclient import NotebookClient
+from pathlib import Path
 
 md, code = nbf.v4.new_markdown_cell, nbf.v4.new_code_cell
 cells = [
