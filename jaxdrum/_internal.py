@@ -10,7 +10,7 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 - ``read_toml``: a TOML file as a dict, its errors as one-line ``InputError``.
 - ``did_you_mean``, ``closest``: the one "did you mean" hint of every message.
 - ``atomic_output_dir``, ``save_figures``: output directories written whole or not at all.
-- ``INPUT_UNITS``, ``OUTPUT_UNITS``, ``spelled``: the one table of units (``jaxdrum/_units.py``).
+- ``INPUT_UNITS``, ``OUTPUT_UNITS``, ``spelled``: the one table of units (``jaxdrum/_inputs/units.py``).
 - ``extract_surfaces``: DEM particle snapshots to free-surface profiles (the DEM data scripts).
 - ``Compute``, ``parse_compute``, ``connect``: the ``[compute]`` table and ``--scheduler`` /
   ``--workers`` (a connected ``jaxdrum.Cluster``, whose ``map_tasks`` runs ``fitting``'s

@@ -5,7 +5,7 @@ materials", Phys. Rev. Lett. 73, 644. The flux through the flowing layer of a Bi
 granular fluid (viscosity eta, Mohr-Coulomb friction mu) is proportional to (s - mu)(1 + s^2), and
 Lambda = 2 P0^3 / (3 eta omega rho_b^2 g^2 R^2) (Eq. [4], ``jaxdrum.Lambda``; bulk density
 rho_b). F is increasing for mu < sqrt(3): the slope is then unique, and it comes in closed form
-(``jaxdrum._slope.slope_from_rhs``, Cardano's hyperbolic form). The default model.
+(``jaxdrum._solve.slope.slope_from_rhs``, Cardano's hyperbolic form). The default model.
 """
 
 from __future__ import annotations

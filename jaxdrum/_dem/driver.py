@@ -723,7 +723,7 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None, raw: 
     ``log.lammps``, ``dump.drum.gz`` (LAMMPS custom dump ``id x y z radius vx vy vz`` of the averaged
     window, gzip), ``scene.toml`` (the scene with the measured bed solids fraction and fill, for
     fitting) and ``provenance.json`` (with the measured fill, the bed solids fraction and the slip
-    of the particles on the shell, ``jaxdrum._slip``); then calls ``extract(dump_path, scene,
+    of the particles on the shell, ``jaxdrum._dem.slip``); then calls ``extract(dump_path, scene,
     tmpdir)`` (if given, e.g. ``extract_surfaces``) to add the extracted surfaces; an ``InputError``
     there is recorded in provenance.json ("extraction": {"error": ...}) and the DEM output is still
     written. ``raw``: the scene's tables where they are not the file's (a campaign case). Returns
@@ -964,7 +964,7 @@ def run_campaign(
     """Run every case of a campaign scene (``campaign_cases``) into ``out_dir/<case>/``.
 
     Each case is one task: in this process one after the other, or on the Dask backend
-    (``compute``: ``jaxdrum._cluster.Compute`` with ``workers`` or ``scheduler``; ``Cluster.map_tasks``:
+    (``compute``: ``jaxdrum._execution.cluster.Compute`` with ``workers`` or ``scheduler``; ``Cluster.map_tasks``:
     a task whose worker is lost is run again elsewhere, one that raised is retried twice). Each
     case's directory is written whole by ``run_dem`` (staged beside it and renamed at the end);
     ``resume`` skips the cases whose directory holds a provenance.json. On a local cluster of N

@@ -15,7 +15,7 @@ velocities are the dump's ``vx vy`` columns (``jaxdrum dem`` writes them). Posit
 sixth of a turn apart do not serve: over such an interval a particle near the shoulder leaves the
 shell and flows back, which reads as slip (measured on the committed fill 0.20 dump: 0.75).
 
-Coordinates as in ``jaxdrum._particles``: axis along z at x = y = 0, omega along +z (SI units).
+Coordinates as in ``jaxdrum._particles.readers``: axis along z at x = y = 0, omega along +z (SI units).
 """
 
 from __future__ import annotations

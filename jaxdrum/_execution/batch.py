@@ -1,7 +1,7 @@
 """The host-level batched driver: every local device, and no lockstep penalty.
 
 ``compiled_simulator`` is one pure, vmapped XLA program: under ``vmap`` the lanes of a batch run
-in lockstep, so the fallback tiers of the shooting solve (``jaxdrum._surface``, *Hard lanes*),
+in lockstep, so the fallback tiers of the shooting solve (``jaxdrum._solve.surface``, *Hard lanes*),
 each a ``lax.while_loop`` that runs while some lane needs it, cost the whole batch as soon as one
 lane needs them, and tracing and compiling them costs every scene, hard lanes or not (measured on
 main before this driver, 256 lanes: primary tier alone 2.9 s trace + 3.1 s compile, 26-29 us per
@@ -23,7 +23,7 @@ that lane needs them), and an easy lane's tier-0 answer is the one the full prog
 it in a batch of the same size (the same code; the tests check it bit for bit), so the results
 are those of ``compiled_simulator``: the driver only changes what runs in lockstep with what. A
 lane's bits depend on the size of the program it runs in (XLA vectorises by it), never on the
-other lanes (``jaxdrum._surface``, lane isolation), so a hard lane re-solved alone agrees with the
+other lanes (``jaxdrum._solve.surface``, lane isolation), so a hard lane re-solved alone agrees with the
 pure program's answer to rounding, and with itself wherever it is re-solved. The full program is
 traced and compiled when a lane first needs it, so a scene with none never builds it.
 
@@ -58,7 +58,7 @@ HARD_LANES = 1
 _STATUS_OK, _STATUS_INVALID = 0, 2
 
 #: lanes of a primary program when a chunk holds more than that per device (and a multiple of it):
-#: the scene's default lanes per device (``jaxdrum._scene.CHUNK_PER_DEVICE``), so that a large
+#: the scene's default lanes per device (``jaxdrum._scene.scene.CHUNK_PER_DEVICE``), so that a large
 #: cluster task runs the same programs, and gives the same bits, as the in-process default chunks
 PROGRAM_LANES = 256
 
@@ -111,7 +111,7 @@ def lane_program(fn, spec, key_parts: tuple, n_devices: int):
     over ``n_devices`` times as many lanes, ``shard_map``-ped over the lane axis of the first
     ``n_devices`` local devices, each device running the same program on its own lanes. The
     program is loaded from the store of exported programs under ``key_parts`` (the static
-    options and shapes; ``jaxdrum._exported``) where a warm process finds it, else exported
+    options and shapes; ``jaxdrum._execution.exported``) where a warm process finds it, else exported
     (and stored). Every device runs the one-device program; for the driver's programs a lane's
     bits were measured not to depend on ``n_devices`` (``tests/test_batch.py``), but XLA compiles
     the ``shard_map``-ped call as a module of its own and need not round alike: ``fitting``'s
@@ -179,7 +179,7 @@ class BatchedSimulator:
     n_z: int
     models: object
     devices: int = 1
-    #: a host-level driver, not one traceable program (``jaxdrum._cluster`` does not export it)
+    #: a host-level driver, not one traceable program (``jaxdrum._execution.cluster`` does not export it)
     host_driven: typing.ClassVar[bool] = True
 
     def _primary_settings(self):

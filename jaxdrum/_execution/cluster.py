@@ -1,6 +1,6 @@
 """Batched jobs on a Dask cluster: the sweep's fixed-size chunks as Dask tasks.
 
-A batch is cut into the same padded chunks as ``run_batched`` (``jaxdrum._sweep``): every chunk
+A batch is cut into the same padded chunks as ``run_batched`` (``jaxdrum._execution.sweep``): every chunk
 has ``chunk_length(N, chunk_size)`` lanes, the last padded with case 0. Each chunk is one task,
 ``_evaluate_chunk(program, cache_dir, arrays)``, a pure function of the chunk's input arrays, so
 the scheduler may run it anywhere, run it again after a worker is lost (Dask reschedules the tasks
@@ -10,9 +10,9 @@ carries a ``Program``, a picklable recipe for the compiled function (``factory(*
 function: each worker process builds it on its first chunk and keeps it in a module-level cache
 for every later chunk. A jittable program is exported here once (``export_program``) and the
 workers compile the exported module (or load it from the persistent compilation cache, whose
-directory the task names); the host-level driver ``BatchedSimulator`` (``jaxdrum._batch``) is
+directory the task names); the host-level driver ``BatchedSimulator`` (``jaxdrum._execution.batch``) is
 rebuilt on each worker, which loads its stage programs from the exported-program store next to
-that cache (``jaxdrum._exported``) instead of tracing them, where the client wrote them. Results
+that cache (``jaxdrum._execution.exported``) instead of tracing them, where the client wrote them. Results
 are put back in case order whatever order the chunks finish in; since lanes do not interact and every chunk is the same XLA program on the same inputs, the
 outputs are bit-identical to the in-process run (for the same chunk size; tested).
 
@@ -54,7 +54,7 @@ class Compute:
         workers: number of local worker processes (one thread each) to start instead.
         chunk_size: cases per task (default: ``task_chunk``).
         stream: write results chunk by chunk to ``results.zarr`` (default: above
-            ``STREAM_THRESHOLD`` cases, see ``jaxdrum._stream``).
+            ``STREAM_THRESHOLD`` cases, see ``jaxdrum._outputs.stream``).
         csv: also write ``results.csv`` for a streamed run (default: only up to ``CSV_LIMIT`` cases).
     """
 
@@ -103,7 +103,7 @@ def task_chunk(scene, compute: Compute) -> int:
     ``[simulate] chunk_size`` where it sets one, else ``CLUSTER_CHUNK`` rounded down to a
     multiple of the scene's default chunk. The default runs the in-process programs (a chunk of
     more than ``PROGRAM_LANES`` cases per device is run as programs of that many lanes,
-    ``jaxdrum._batch``), so its results are bit-identical to the in-process run (tested)."""
+    ``jaxdrum._execution.batch``), so its results are bit-identical to the in-process run (tested)."""
     if compute.chunk_size is not None:
         return compute.chunk_size
     chunk = scene.chunk_cases
@@ -182,8 +182,8 @@ def export_program(program: Program, chunk: int) -> tuple[str, bytes] | None:
 
         fn = program.build()
         if getattr(fn, "host_driven", False):
-            # a host-level driver (``jaxdrum._batch.BatchedSimulator``) is no single program: its
-            # workers load its stage programs from the exported-program store (``jaxdrum._exported``)
+            # a host-level driver (``jaxdrum._execution.batch.BatchedSimulator``) is no single program: its
+            # workers load its stage programs from the exported-program store (``jaxdrum._execution.exported``)
             return None
         spec = {f: jax.ShapeDtypeStruct((chunk,), np.float64) for f in INPUT_FIELDS}
         try:

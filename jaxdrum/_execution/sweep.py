@@ -43,7 +43,7 @@ def run_batched(fn, inputs: Inputs, chunk_size: int = 256, progress: bool | None
     so every call has the same shape and ``fn`` is traced once. Memory stays bounded by ``chunk_size``
     cases. Returns the output pytree with NumPy leaves of leading dimension N.
     Lanes do not interact: a failing case reports its own status and leaves the others unchanged
-    (so the padding does not change any case's result, and a cluster run, ``jaxdrum._cluster``,
+    (so the padding does not change any case's result, and a cluster run, ``jaxdrum._execution.cluster``,
     that evaluates the same chunks elsewhere is bit-identical).
     """
     arrays, n = input_arrays(inputs)

@@ -23,7 +23,7 @@ from .._solve.surface import SolverSettings
 @functools.cache
 def _curve_program(tier: int, n_points: int, settings, model, n_k: int):
     """The jitted ``surface_curve_at`` of one tier, from the store of exported programs
-    (``jaxdrum._exported``) where a warm process finds it, so a figure does not trace diffrax."""
+    (``jaxdrum._execution.exported``) where a warm process finds it, so a figure does not trace diffrax."""
     from .._execution.exported import load_or_export
 
     def curve(a):

@@ -2,7 +2,7 @@
 
 A sweep too large for memory (``[compute] stream = true``, ``jaxdrum run --stream``, or more than
 ``STREAM_THRESHOLD`` cases) is evaluated in the same padded chunks as ``run_batched``, in-process
-or on a Dask cluster (``jaxdrum._cluster``), and never held whole: the cases of a chunk are made
+or on a Dask cluster (``jaxdrum._execution.cluster``), and never held whole: the cases of a chunk are made
 from the scene when the chunk is sent (``Scene.inputs(lo, hi)``), and finished chunks are
 gathered into blocks of ``block_chunks`` chunks, each written to ``results.zarr`` as soon as it is
 complete (one Zarr chunk per variable per block, so nothing is read back and rewritten). Memory is
@@ -10,7 +10,7 @@ bounded by the chunks in flight plus the blocks being filled.
 
 The store is an xarray Dataset (Zarr format 2) with one dimension ``case`` (case order, C order
 for a grid), the swept keys as coordinates along it, and the same variables, names, units and
-attributes as ``results.nc`` (``jaxdrum._netcdf.sweep_dataset``); a grid sweep's shape is in the
+attributes as ``results.nc`` (``jaxdrum._outputs.netcdf.sweep_dataset``); a grid sweep's shape is in the
 ``grid_dims`` / ``grid_shape`` attributes (``open_results`` unstacks it). ``xarray.open_zarr``
 reads it lazily.
 
@@ -175,7 +175,7 @@ def stream_scene(
     Args:
         scene: a validated ``Scene``.
         out_dir: output directory, written whole at the end (``atomic_output_dir``).
-        cluster: a connected ``jaxdrum._cluster.Cluster``, or None for in-process.
+        cluster: a connected ``jaxdrum._execution.cluster.Cluster``, or None for in-process.
         chunk_size: cases per compiled call (default: the scene's ``chunk_size``).
         resume: continue from the blocks in ``.NAME.stream`` (a different scene is refused);
             without it an earlier interrupted store is discarded.

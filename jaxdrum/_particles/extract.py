@@ -2,7 +2,7 @@
 
 Method
 ------
-Coordinates as in ``jaxdrum._particles`` (axis z from 0 to L, gravity along -y, bed rising to the
+Coordinates as in ``jaxdrum._particles.readers`` (axis z from 0 to L, gravity along -y, bed rising to the
 right; a drum turning clockwise seen from +z is mirrored, x -> -x, first).
 
 1. **Field.** Particles of the *central part* of the drum, ``|z - L/2| <= central_fraction L/2``

@@ -24,7 +24,7 @@ class Results:
         varying: swept scene key -> (N,) input values.
         status: (N,) solver status names (``ok``, ``not_converged``, ...).
         regime: (N,) Froude regime names.
-        warnings: per case, a tuple of validity-warning codes (``jaxdrum._params.WARNINGS``).
+        warnings: per case, a tuple of validity-warning codes (``jaxdrum._inputs.params.WARNINGS``).
     """
 
     scene: Scene
@@ -113,7 +113,7 @@ def run_scene(scene: Scene | str | None = None, progress: bool | None = None, cl
     The features of a lane whose solve did not succeed are NaN (``withhold_unsolved``) unless
     the scene keeps them (``Scene.keep_unsolved``); its status says why.
 
-    ``cluster``: a connected ``jaxdrum._cluster.Cluster`` to run the chunks on; None runs them
+    ``cluster``: a connected ``jaxdrum._execution.cluster.Cluster`` to run the chunks on; None runs them
     in-process, or on the cluster of the scene's ``[compute]`` table if it names one.
     """
     if not isinstance(scene, Scene):

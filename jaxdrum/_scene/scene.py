@@ -7,7 +7,7 @@ happen in plain Python before anything is traced or compiled, and every error is
 - unknown tables and keys get the closest valid name (``[operaton]`` -> ``operation``,
   ``material.mu`` -> ``friction``) or the table a key belongs in (``drum.fill`` -> ``[operation]``);
 - values must be numbers (not strings, booleans, lists or tables; a list belongs in ``[sweep]``);
-- every value, base or swept, is range-checked (``jaxdrum._validate.RANGES``), and so is every
+- every value, base or swept, is range-checked (``jaxdrum._inputs.validate.RANGES``), and so is every
   case of a sweep (the speed must stay below critical for every swept radius);
 - exactly one of ``operation.speed`` (rad/s) and ``operation.critical_speed_fraction`` (-) may be
   given, in the base tables and the sweep together; a swept key may not also be given a base value.
@@ -154,10 +154,10 @@ class Scene:
         chunk_size: cases per chunk of a sweep (None: ``CHUNK_PER_DEVICE`` per local device, see
             ``chunk_cases``), split over the local devices; a chunk of more than 256 cases per
             device that is a multiple of 256 runs as programs of 256 lanes
-            (``jaxdrum._batch.PROGRAM_LANES``).
+            (``jaxdrum._execution.batch.PROGRAM_LANES``).
         keep_unsolved: keep the last iterate's features of the lanes whose solve did not succeed
             (``[simulate] keep_unsolved = true``, ``jaxdrum run --keep-unsolved``); by default they
-            are NaN in ``Results`` and every output file (``jaxdrum._run.withhold_unsolved``).
+            are NaN in ``Results`` and every output file (``jaxdrum._scene.run.withhold_unsolved``).
         sweep_mode: ``"grid"`` or ``"zip"``; sweep: ``"table.key" -> list of values``.
         cases: the case table the sweep was read from (``[sweep] cases = "cases.csv"``), if any:
             its path and the bytes read (written into the output directory as ``CASES_FILE``, so

@@ -273,7 +273,7 @@ def scene_model(scene, outputs: tuple[str, ...] | None = None, progress: bool | 
     Outputs (short names, SI units): y_mid, y_end, ..., V_disp, alpha_z (see ``OUTPUTS``);
     default: y_mid, y_end, then V_disp and alpha_z if the scene's effects include them.
     Samples whose solve fails (status not ok) come back as NaN. ``cluster``: a connected
-    ``jaxdrum._cluster.Cluster`` to evaluate the chunks on (default: in-process).
+    ``jaxdrum._execution.cluster.Cluster`` to evaluate the chunks on (default: in-process).
     """
     import jax
 
@@ -479,7 +479,7 @@ def sensitivity_study(
     scene, ranges, options: SobolOptions = SobolOptions(), progress: bool | None = None, cluster=None
 ) -> SobolResult:
     """Sobol indices of a scene's outputs over ``ranges`` (scene key -> (lower, upper)); the
-    samples are evaluated on ``cluster`` (a connected ``jaxdrum._cluster.Cluster``) if given."""
+    samples are evaluated on ``cluster`` (a connected ``jaxdrum._execution.cluster.Cluster``) if given."""
     model = scene_model(scene, options.outputs, progress, cluster)
     try:
         return sobol_indices(

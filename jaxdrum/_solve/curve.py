@@ -95,7 +95,8 @@ def differentiable_curve(
             points on the arc-length segment next to the inflection point, the rest in the
             variable rho + ell (theta_A - theta), which concentrates them where the tangent turns).
         settings: the solver settings the surface was solved with (static).
-        model: the flux law (an ``AbstractFluxLaw``; default ``Zik()``), static.
+        model: the flux law (an ``AbstractFluxLaw``; required here, default ``Zik()`` in the public
+            ``jaxdrum.differentiable_curve``), static.
         parameters: the law's extra parameters (``model.extra(inputs)``; empty for Zik's).
 
     Returns:

@@ -879,15 +879,16 @@ def _parameter_vector(Lambda, mu, fill, k):
 
 
 def solve_surface(Lambda, mu, fill, settings: SolverSettings, model, parameters=()) -> AzimuthalSurface:
-    """Solve the free surface of a flux law F(s) = (1 - r^2) / Lambda (Zik's Eq. [3] by default)
-    with the fill-fraction constraint, in units of the drum radius.
+    """Solve the free surface of the flux law ``model``, F(s) = (1 - r^2) / Lambda, with the
+    fill-fraction constraint, in units of the drum radius (the public ``jaxdrum.solve_surface``,
+    ``jaxdrum._azimuthal._public``, is this with Zik's law the default model).
 
     Args:
         Lambda: dimensionless lumped parameter of the law (Eq. [4] for Zik's; > 0).
         mu: Mohr-Coulomb friction coefficient (dimensionless, 0 <= mu, and < sqrt(3) for Zik's law).
         fill: fill fraction alpha (dimensionless, 0 < alpha < 1).
         settings: numerical settings (static).
-        model: the flux law, an ``AbstractFluxLaw`` (static; default ``Zik()``).
+        model: the flux law, an ``AbstractFluxLaw`` (static; required).
         parameters: the law's extra parameters ``k`` (``model.extra(inputs)``; empty for Zik's),
             traced like Lambda and mu, so they are differentiated too.
 
@@ -950,7 +951,7 @@ def surface_curve_at(
     """Sampled free surface from toe to shoulder, shape (n_points, 2), units of R, for a surface
     already solved: ``d`` its inflection distance (units of R), ``tier`` (static int) the fallback
     tier that solved it (``AzimuthalSurface.fallback``), ``model``/``parameters`` the flux law and
-    its extra parameters (default Zik's). Compiles only that tier's scheme, so a figure of a
+    its extra parameters (required here; default Zik's in ``jaxdrum.surface_curve_at``). Compiles only that tier's scheme, so a figure of a
     solved case costs one short fixed-step integration."""
     law = model
     d = jnp.asarray(d, jnp.result_type(float))
@@ -961,7 +962,8 @@ def surface_curve_at(
 
 
 def surface_curve(Lambda, mu, fill, n_points: int, settings: SolverSettings, model, parameters=()):
-    """Sampled free surface from toe to shoulder, shape (n_points, 2), units of R (for plotting).
+    """Sampled free surface from toe to shoulder, shape (n_points, 2), units of R (for plotting), of
+    the flux law ``model`` (required here; default Zik's in ``jaxdrum.surface_curve``).
 
     Solves the surface first; only computed when asked for (the solve itself saves no dense
     output). Lanes the solve passed to a fallback tier are re-integrated with that tier's scheme.

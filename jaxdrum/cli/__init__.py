@@ -53,7 +53,7 @@ def _summary(results) -> str:
 
 
 def _warning_lines(results) -> list[str]:
-    """One line per validity warning (``jaxdrum._params.WARNINGS``): per code, how many cases."""
+    """One line per validity warning (``jaxdrum._inputs.params.WARNINGS``): per code, how many cases."""
     from .._inputs.params import WARNINGS
 
     codes = [c for w in results.warnings for c in w]

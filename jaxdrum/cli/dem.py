@@ -1,5 +1,5 @@
-"""``jaxdrum dem SCENE.toml --out DIR``: run the DEM drum of a scene on LAMMPS (``jaxdrum._dem``);
-a scene with a ``[sweep]`` is a campaign (``jaxdrum._dem.run_campaign``), one case per Dask task
+"""``jaxdrum dem SCENE.toml --out DIR``: run the DEM drum of a scene on LAMMPS (``jaxdrum._dem.driver``);
+a scene with a ``[sweep]`` is a campaign (``jaxdrum._dem.driver.run_campaign``), one case per Dask task
 with ``--workers N`` / ``--scheduler ADDRESS`` / ``[compute]``, ``--resume`` skipping finished cases."""
 
 from __future__ import annotations
