@@ -196,12 +196,12 @@ def test_failed_lane_has_zero_tangent_not_nan():
 def test_surface_curve_matches_features(result):
     L, mu, a = CASES[0]
     assert (L, mu, a) == (0.19315, 0.4, 0.4)
-    pts = np.asarray(jax.jit(lambda: S.surface_curve(L, mu, a, n_points=101))())
+    pts = np.asarray(jax.jit(lambda: jaxdrum.surface_curve(L, mu, a, n_points=101))())
     s = jax.tree_util.tree_map(lambda v: np.asarray(v)[0], result)  # its solve: lane 0 of the module's batch
     assert pts.shape == (101, 2)
     # the curve re-integrated from the solved inflection point (what the figures use) is the same
     at = np.asarray(
-        jax.jit(lambda d: S.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance)
+        jax.jit(lambda d: jaxdrum.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance)
     )
     np.testing.assert_allclose(at, pts, rtol=0, atol=1e-14)
     np.testing.assert_allclose(pts[0], [float(s.x_start), float(s.y_start)], atol=1e-9)
@@ -255,7 +255,7 @@ def test_compiled_programs_hold_no_host_callback():
     programs = {
         "solve": jax.jit(solve_surface).lower(0.19, 0.4, 0.4),
         "grad": jax.jit(jax.grad(lambda L: solve_surface(L, 0.4, 0.4).y_end)).lower(0.19),
-        "curve": jax.jit(lambda L: S.surface_curve(L, 0.4, 0.4, n_points=21)).lower(0.19),
+        "curve": jax.jit(lambda L: jaxdrum.surface_curve(L, 0.4, 0.4, n_points=21)).lower(0.19),
     }
     for name, lowered in programs.items():
         assert "python_cpu_callback" not in lowered.as_text(), name
