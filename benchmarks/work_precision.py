@@ -164,7 +164,7 @@ def take(inputs, idx):
 def fill_residual(settings, Lam, mu, alpha, d):
     """|fill - alpha| of the curve shot from the returned d with the scheme the lane used (the
     primary one: these runs have no fallback), re-evaluated rather than taken from the solve."""
-    scheme = _surface._primary(settings, jaxdrum.Zik())
+    scheme = _surface.primary(settings, jaxdrum.Zik())
     k = jnp.zeros((0,))
     G = jax.jit(jax.vmap(lambda d, L, m: _surface._features(d, L, m, k, scheme)[0]))(d, Lam, mu)
     return np.abs(np.asarray(G[:, _surface._FILL]) - np.asarray(alpha))
@@ -289,7 +289,7 @@ class Bench:
     def presets(self):
         """The scene presets (``[simulate] accuracy``, ``jaxdrum run --accuracy``) as users get
         them: fallback on, their own error-estimate tolerance."""
-        from jaxdrum._scene import ACCURACY
+        from jaxdrum._scene.scene import ACCURACY
 
         print("accuracy presets (fallback on):")
         for name, st in ACCURACY.items():
@@ -800,8 +800,8 @@ def _speed_child(sizes: list[int]) -> None:
     device per core; one JSON line per row."""
     n_dev = jaxdrum.use_host_devices()
     jaxdrum.enable_compilation_cache()
-    from jaxdrum._batch import CALLS
-    from jaxdrum._scene import CHUNK_PER_DEVICE
+    from jaxdrum._execution.batch import CALLS
+    from jaxdrum._scene.scene import CHUNK_PER_DEVICE
 
     chunk = CHUNK_PER_DEVICE * n_dev
     effects = ("azimuthal",)

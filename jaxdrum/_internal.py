@@ -10,7 +10,7 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 - ``read_toml``: a TOML file as a dict, its errors as one-line ``InputError``.
 - ``did_you_mean``, ``closest``: the one "did you mean" hint of every message.
 - ``atomic_output_dir``, ``save_figures``: output directories written whole or not at all.
-- ``INPUT_UNITS``, ``OUTPUT_UNITS``, ``spelled``: the one table of units (``jaxdrum/_units.py``).
+- ``INPUT_UNITS``, ``OUTPUT_UNITS``, ``spelled``: the one table of units (``jaxdrum/_inputs/units.py``).
 - ``extract_surfaces``: DEM particle snapshots to free-surface profiles (the DEM data scripts).
 - ``Compute``, ``parse_compute``, ``connect``: the ``[compute]`` table and ``--scheduler`` /
   ``--workers`` (a connected ``jaxdrum.Cluster``, whose ``map_tasks`` runs ``fitting``'s
@@ -24,14 +24,20 @@ name here is kept stable for ``fitting``; a user should not need any of them.
 
 from __future__ import annotations
 
-from ._batch import lane_program
-from ._cluster import Compute, add_cluster_arguments, cache_dir_for_workers, connect, parse_compute, worker_setup
 from ._dem import extract_surfaces
 from ._errors import closest, did_you_mean
-from ._output import atomic_output_dir, save_figures
+from ._execution import (
+    Compute,
+    add_cluster_arguments,
+    cache_dir_for_workers,
+    connect,
+    lane_program,
+    parse_compute,
+    worker_setup,
+)
+from ._inputs import INPUT_UNITS, OUTPUT_UNITS, SCENE_KEY, spelled
+from ._outputs import atomic_output_dir, save_figures
 from ._scene import INPUT_KEYS, read_toml
-from ._units import INPUT_UNITS, OUTPUT_UNITS, spelled
-from ._validate import SCENE_KEY
 
 __all__ = [
     "Compute",

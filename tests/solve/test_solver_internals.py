@@ -1,4 +1,4 @@
-"""Internals of the shooting solve (jaxdrum/_surface.py): the two-stage root find, the error
+"""Internals of the shooting solve (jaxdrum/_solve/surface.py): the two-stage root find, the error
 estimate, the fallback tiers and their gating, lane isolation under vmap, the implicit-function
 derivatives, and the sampled curve.
 
@@ -16,7 +16,7 @@ from reference import reference_surface
 
 import jaxdrum
 from jaxdrum import SolverSettings, solve_surface
-from jaxdrum import _surface as S
+from jaxdrum._solve import surface as S
 
 ZIK = jaxdrum.Zik()
 
@@ -82,9 +82,7 @@ def test_fill_residual_reevaluated(result):
     """The fill is re-evaluated at the returned d with the scheme the lane was solved with."""
     for i in range(N_VALID):
         tier = int(result.fallback[i])
-        scheme = [S._primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][
-            tier
-        ]
+        scheme = [S.primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][tier]
         G, ok = S._features(
             jnp.asarray(result.inflection_distance[i]),
             jnp.asarray(CASES[i][0]),
@@ -112,7 +110,7 @@ def test_invalid_lane_reported_not_poisoning(result, batched):
 def test_two_stage_matches_newton():
     p = jnp.array([0.5, 0.3, 0.3])
     d0 = S.chord_distance(p[2])
-    d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S._primary(DEFAULT, ZIK), DEFAULT, 20, atol=1e-12))(p, d0)
+    d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S.primary(DEFAULT, ZIK), DEFAULT, 20, atol=1e-12))(p, d0)
     d2, G2, dG2, n2, ok2, _ = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT, ZIK))(p, d0)
     assert bool(ok2)
     assert abs(float(d1 - d2)) < 1e-12
@@ -198,12 +196,12 @@ def test_failed_lane_has_zero_tangent_not_nan():
 def test_surface_curve_matches_features(result):
     L, mu, a = CASES[0]
     assert (L, mu, a) == (0.19315, 0.4, 0.4)
-    pts = np.asarray(jax.jit(lambda: S.surface_curve(L, mu, a, n_points=101))())
+    pts = np.asarray(jax.jit(lambda: jaxdrum.surface_curve(L, mu, a, n_points=101))())
     s = jax.tree_util.tree_map(lambda v: np.asarray(v)[0], result)  # its solve: lane 0 of the module's batch
     assert pts.shape == (101, 2)
     # the curve re-integrated from the solved inflection point (what the figures use) is the same
     at = np.asarray(
-        jax.jit(lambda d: S.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance)
+        jax.jit(lambda d: jaxdrum.surface_curve_at(d, L, mu, int(s.fallback), n_points=101))(s.inflection_distance)
     )
     np.testing.assert_allclose(at, pts, rtol=0, atol=1e-14)
     np.testing.assert_allclose(pts[0], [float(s.x_start), float(s.y_start)], atol=1e-9)
@@ -236,7 +234,7 @@ def test_settings_validation(kw, match):
 def test_hard_lanes_do_not_depend_on_their_neighbours(result, batched):
     """Lanes solved by the adaptive tier step out of sync with each other (rejected steps); their
     results must still be bit-identical whatever the other lanes of the batch are (diffrax's
-    first-same-as-last reuse is switched off for adaptive solves: see ``_LaneIsolatedTerm``)."""
+    first-same-as-last reuse is switched off for adaptive solves: see ``LaneIsolatedTerm``)."""
     n_reg = len(REGULAR)
     alone = REGULAR + [HARD[0]] + [REGULAR[1]] * (len(HARD) - 1) + INVALID  # one hard lane only
     swapped = REGULAR + HARD[::-1] + INVALID  # the hard lanes in reverse order
@@ -257,7 +255,7 @@ def test_compiled_programs_hold_no_host_callback():
     programs = {
         "solve": jax.jit(solve_surface).lower(0.19, 0.4, 0.4),
         "grad": jax.jit(jax.grad(lambda L: solve_surface(L, 0.4, 0.4).y_end)).lower(0.19),
-        "curve": jax.jit(lambda L: S.surface_curve(L, 0.4, 0.4, n_points=21)).lower(0.19),
+        "curve": jax.jit(lambda L: jaxdrum.surface_curve(L, 0.4, 0.4, n_points=21)).lower(0.19),
     }
     for name, lowered in programs.items():
         assert "python_cpu_callback" not in lowered.as_text(), name
