@@ -11,7 +11,7 @@ cells = [
 md("""# Reproducing "The geometric axial surface profiles of granular flows in rotating drums"
 
 Everything below is computed by `jaxdrum` (float64, default solver settings). Each study puts the
-paper's statement beside our number. Conventions (see `shared/notes/paper-reading.md`):
+paper's statement beside our number. Conventions (see `docs/method.md`):
 
 * Eq. [4] uses the **bulk density** rho_b = phi rho = 1450 kg/m^3, consistently with P0 = rho phi g h0 cos(theta0).
 * Eq. [2] uses **A = 2 pi R L**; the printed A = 2 omega R L is a typo (shown below: it reverses the speed trend).
