@@ -32,12 +32,12 @@ import numpy as np
 
 from jaxdrum import InputError
 
-from . import _compare
-from ._calibration import Calibration
-from ._ensemble import on_cluster, wants_cluster
-from ._fit import FitResult, fit
-from ._models import NESTED_AZIMUTHAL, NOT_NESTED_AXIAL, label
-from ._params import unit
+from .._ensemble._multistart import on_cluster, wants_cluster
+from .._fit._fit import FitResult, fit
+from .._problem._calibration import Calibration
+from .._problem._model_pairs import NESTED_AZIMUTHAL, NOT_NESTED_AXIAL, label
+from .._problem._parameters import unit
+from . import _criteria
 
 CONVENTION_SIGMA = (
     "Gaussian errors with the profiles' sigma (known): -2 ln L = chi2 + const (the same const for every model), "
@@ -149,13 +149,13 @@ def _row(result: FitResult) -> dict:
     n, k = cal.n_points, len(result.parameters)
     two_loss = 2.0 * float(result.loss)
     ic = (
-        _compare.information_criteria(n, k, chi2=two_loss)
+        _criteria.information_criteria(n, k, chi2=two_loss)
         if cal.weighted
-        else _compare.information_criteria(n, k, rss=two_loss)
+        else _criteria.information_criteria(n, k, rss=two_loss)
     )
     scale = result.stderr_scale
     dof = n - k
-    gof = _compare.goodness_of_fit(two_loss, dof) if cal.weighted else None
+    gof = _criteria.goodness_of_fit(two_loss, dof) if cal.weighted else None
     return {
         "model": label(cal.models),
         "azimuthal": cal.models.azimuthal.name,
@@ -170,7 +170,7 @@ def _row(result: FitResult) -> dict:
         "chi2": two_loss if cal.weighted else None,
         "chi2_per_dof": two_loss / dof if cal.weighted and dof > 0 else None,
         "gof_p_value": gof,
-        "rejected": gof is not None and gof < _compare.REJECT_P,
+        "rejected": gof is not None and gof < _criteria.REJECT_P,
         "rss_m2": None if cal.weighted else two_loss,
         "rms_residual_m": _num(np.sqrt(np.mean(res_m**2))) if res_m.size else None,
         "aic_raw": _num(ic["aic"]),
@@ -189,12 +189,12 @@ def comparison_rows(fits) -> tuple[list[dict], float, int]:
     rows = [_row(f) for f in fits]
     weighted = all(r["chi2"] is not None for r in rows)
     if weighted:
-        c, ic = _compare.c_hat([r["chi2"] for r in rows], [r["k"] for r in rows], rows[0]["n"])
+        c, ic = _criteria.c_hat([r["chi2"] for r in rows], [r["k"] for r in rows], rows[0]["n"])
     else:
         c, ic = 1.0, -1
     for r in rows:
         if weighted:
-            q = _compare.quasi_criteria(r["n"], r["k"], r["chi2"], c)
+            q = _criteria.quasi_criteria(r["n"], r["k"], r["chi2"], c)
             r.update(qaic=_num(q["qaic"]), qbic=_num(q["qbic"]), K=q["K"])
         else:  # the noise variance is fitted: QAIC = AIC
             r.update(qaic=r["aic"], qbic=r["bic"], K=r["k"])
@@ -204,10 +204,10 @@ def comparison_rows(fits) -> tuple[list[dict], float, int]:
 
     aic, bic = [inf(r["aic"]) for r in rows], [inf(r["bic"]) for r in rows]
     qaic, qbic = [inf(r["qaic"]) for r in rows], [inf(r["qbic"]) for r in rows]
-    d_aic, w = _compare.akaike_weights(aic)
-    d_bic, _ = _compare.akaike_weights(bic)
-    d_qaic, wq = _compare.akaike_weights(qaic)
-    d_qbic, _ = _compare.akaike_weights(qbic)
+    d_aic, w = _criteria.akaike_weights(aic)
+    d_bic, _ = _criteria.akaike_weights(bic)
+    d_qaic, wq = _criteria.akaike_weights(qaic)
+    d_qbic, _ = _criteria.akaike_weights(qbic)
     for i, r in enumerate(rows):
         r.update(
             c_hat=c,
@@ -220,7 +220,7 @@ def comparison_rows(fits) -> tuple[list[dict], float, int]:
             delta_aic=_num(d_aic[i]),
             delta_bic=_num(d_bic[i]),
             akaike_weight=float(w[i]),
-            rank=int(_compare.ranking(qaic)[i]),
+            rank=int(_criteria.ranking(qaic)[i]),
         )
     return rows, c, ic
 
@@ -230,7 +230,7 @@ def unidentified_extra(fit: FitResult, extra: list[str]) -> list[str]:
     (the boundary parameter), that its fit does not identify: the identifiability diagnosis (flat
     direction, a bound of the range, Lambda only bounded), or a relative standard error above
     ``MAX_RELATIVE_STDERR``; each as "name (why)"."""
-    from ._fit import _lambda_field
+    from .._fit._fit import _lambda_field
 
     boundary, _ = _lambda_field(fit.parameters)
     out = []
@@ -273,13 +273,13 @@ def nested_tests(fits, rows) -> tuple[list[dict], list[str]]:
             n = rows[i]["n"]
             key = "chi2" if fs.calibration.weighted else "rss_m2"
             if fs.calibration.weighted:
-                lr = _compare.likelihood_ratio(n, chi2_simple=rows[i]["chi2"], chi2_rich=rows[j]["chi2"])
+                lr = _criteria.likelihood_ratio(n, chi2_simple=rows[i]["chi2"], chi2_rich=rows[j]["chi2"])
             else:
-                lr = _compare.likelihood_ratio(n, rss_simple=rows[i]["rss_m2"], rss_rich=rows[j]["rss_m2"])
+                lr = _criteria.likelihood_ratio(n, rss_simple=rows[i]["rss_m2"], rss_rich=rows[j]["rss_m2"])
             df = len(extra)
             dof_rich = rows[j]["dof"]
-            F, p_F = _compare.f_test(rows[i][key], rows[j][key], df, dof_rich) if dof_rich > 0 else (None, None)
-            p_raw = _compare.boundary_lr_pvalue(lr, df)
+            F, p_F = _criteria.f_test(rows[i][key], rows[j][key], df, dof_rich) if dof_rich > 0 else (None, None)
+            p_raw = _criteria.boundary_lr_pvalue(lr, df)
             unidentified = unidentified_extra(fr, extra)
             if unidentified:
                 p_F = p_raw = None

@@ -21,8 +21,8 @@ import numpy as np
 import jaxdrum
 from jaxdrum import Inputs, SolverSettings
 
-from ._optimise import least_squares
-from ._params import MU_MAX
+from .._least_squares._optimiser import least_squares
+from .._problem._parameters import MU_MAX
 
 #: Table I of the paper: y_mid and y_end (m) as printed.
 PAPER_TABLE1 = {"y_mid": -0.0192, "y_end": 0.1634}

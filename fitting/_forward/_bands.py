@@ -8,8 +8,8 @@ import numpy as np
 import jaxdrum
 from jaxdrum import Inputs, speed_from_fraction
 
-from ._params import physical_numpy
-from ._synthetic import _profile_fn
+from .._problem._parameters import physical_numpy
+from ._predict import _profile_fn
 
 
 def parameter_draws(result, n: int, seed: int = 0) -> np.ndarray:

@@ -61,9 +61,9 @@ import numpy as np
 import jaxdrum
 from jaxdrum._internal import cache_dir_for_workers, lane_program, worker_setup
 
-from ._objective import FEATURES, _evaluate, experiment_inputs, mask, model_curves, pack
-from ._optimise import LM_GTOL, LM_XTOL, RCOND, damped_step, scaled_normal_equations
-from ._params import FITTABLE, physical_numpy, to_unconstrained
+from .._least_squares._objective import FEATURES, _evaluate, experiment_inputs, mask, model_curves, pack
+from .._least_squares._optimiser import LM_GTOL, LM_XTOL, RCOND, damped_step, scaled_normal_equations
+from .._problem._parameters import FITTABLE, physical_numpy, to_unconstrained
 
 #: fits per program (one chunk: one call of the lane program in-process, or one Dask task)
 ENSEMBLE_LANES = 8
@@ -95,9 +95,12 @@ def _fitting_digest() -> str:
     """SHA-256 of this package's sources: part of the exported program's key (jaxdrum's own
     sources are in it already), so that an edited ``fitting`` never loads a stale program."""
     h = hashlib.sha256()
-    for p in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
+    root = Path(__file__).resolve().parents[1]
+    for p in sorted(root.rglob("*.py")):
+        rel = p.relative_to(root)
+        if rel.parts[0] != "data":  # (scripts that regenerate the shipped data)
+            h.update(rel.as_posix().encode())
+            h.update(p.read_bytes())
     return h.hexdigest()
 
 

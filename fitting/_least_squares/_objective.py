@@ -46,7 +46,7 @@ import numpy as np
 import jaxdrum
 from jaxdrum import Inputs, SolverSettings, speed_from_fraction
 
-from ._params import to_physical
+from .._problem._parameters import to_physical
 
 #: Per-experiment features, in this order: y_mid (m), y_end (m), R (m), L (m), Lambda (-), the
 #: inflection distance d (units of R), mu (-) and the solver tier (an integer, no derivative).

@@ -13,13 +13,13 @@ from scipy import stats
 import jaxdrum
 from jaxdrum import InputError, Inputs, speed_from_fraction
 
-from ._calibration import Calibration
-from ._ensemble import bootstrap, multistart, on_cluster, starts_report, wants_cluster
-from ._models import model_names
-from ._objective import FEATURES, compiled_objective, mask, pack
-from ._optimise import OptimResult, least_squares
-from ._params import physical_numpy, to_unconstrained, unit
-from ._uncertainty import Uncertainty, laplace, propagate
+from .._ensemble._multistart import bootstrap, multistart, on_cluster, starts_report, wants_cluster
+from .._least_squares._objective import FEATURES, compiled_objective, mask, pack
+from .._least_squares._optimiser import OptimResult, least_squares
+from .._least_squares._uncertainty import Uncertainty, laplace, propagate
+from .._problem._calibration import Calibration
+from .._problem._model_pairs import model_names
+from .._problem._parameters import physical_numpy, to_unconstrained, unit
 
 _F = {name: i for i, name in enumerate(FEATURES)}
 
@@ -90,13 +90,13 @@ class FitResult:
 
     def __getitem__(self, name: str) -> float:
         """Fitted value of a parameter by field name or alias (SI units)."""
-        from ._params import canonical_parameter
+        from .._problem._parameters import canonical_parameter
 
         return float(self.value[self.parameters.index(canonical_parameter(name))])
 
     def stderr_of(self, name: str) -> float:
         """Standard error of a parameter (SI units), scaled by ``stderr_scale``."""
-        from ._params import canonical_parameter
+        from .._problem._parameters import canonical_parameter
 
         return float(self.stderr[self.parameters.index(canonical_parameter(name))])
 

@@ -79,10 +79,10 @@ import jaxdrum
 from jaxdrum import InputError, Inputs, SolverSettings
 from jaxdrum._internal import INPUT_KEYS, SCENE_KEY, Compute, did_you_mean, parse_compute, read_toml
 
-from ._ensemble import ENSEMBLE_LANES
-from ._models import check_model_parameters, default_parameters, parse_model_list
-from ._params import FITTABLE, canonical_parameter, to_unconstrained, unit
-from ._profile import (
+from .._ensemble._multistart import ENSEMBLE_LANES
+from ._model_pairs import check_model_parameters, default_parameters, parse_model_list
+from ._parameters import FITTABLE, canonical_parameter, to_unconstrained, unit
+from ._profiles import (
     AzimuthalProfile,
     Profile,
     ProfileError,

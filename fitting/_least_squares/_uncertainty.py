@@ -32,8 +32,8 @@ import math
 
 import numpy as np
 
-from ._optimise import RCOND
-from ._params import dphysical_du, physical_numpy
+from .._problem._parameters import dphysical_du, physical_numpy
+from ._optimiser import RCOND
 
 CORRELATION_WARN = 0.99
 #: goodness-of-fit p-value below which the fitted model counts as rejected by the data
@@ -146,7 +146,7 @@ U_BOUND = 25.0
 
 def _at_bound(fields: tuple[str, ...], u: np.ndarray) -> np.ndarray:
     """Per parameter, "" or which bound its unconstrained coordinate u has run to ("lower bound 0", ...)."""
-    from ._params import FITTABLE, MU_MAX
+    from .._problem._parameters import FITTABLE, MU_MAX
 
     out = np.full(len(fields), "", dtype=object)
     for i, f in enumerate(fields):

@@ -16,9 +16,9 @@ import numpy as np
 import jaxdrum
 from jaxdrum import Inputs, SolverSettings
 
-from ._calibration import Calibration
-from ._objective import FEATURES, compiled_objective, pack
-from ._params import to_unconstrained
+from .._least_squares._objective import FEATURES, compiled_objective, pack
+from .._problem._calibration import Calibration
+from .._problem._parameters import to_unconstrained
 
 
 def model_heights(
@@ -76,7 +76,7 @@ def predict(calibration: Calibration, values: dict[str, float] | None = None) ->
     parameters (field names or aliases; default: the starting guesses), for the calibration's
     models, using the fit's own compiled objective (the residuals plus the data: exact for any
     axial model; None for an experiment without an axial profile)."""
-    from ._params import canonical_parameter
+    from .._problem._parameters import canonical_parameter
 
     cal = calibration
     v = dict(zip(cal.parameters, cal.start))

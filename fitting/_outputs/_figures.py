@@ -12,7 +12,7 @@ import numpy as np
 
 import jaxdrum
 
-from ._synthetic import _profile_fn, curve_at
+from .._forward._predict import _profile_fn, curve_at
 
 
 def _title(result, i: int) -> str:

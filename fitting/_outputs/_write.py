@@ -17,7 +17,7 @@ def write_fit(result, out_dir: str | os.PathLike, figures: bool = True) -> list[
         with open(tmp / "fit.json", "w") as fh:
             json.dump(result.as_dict(), fh, indent=2)
         if figures:
-            from ._plots import fit_figures
+            from ._figures import fit_figures
 
             save_figures(fit_figures(result), tmp)
         names = sorted(p.name for p in tmp.iterdir())
@@ -28,14 +28,14 @@ def write_comparison(result, out_dir: str | os.PathLike, figures: bool = True) -
     """Write a comparison of models (``_comparison.ComparisonResult``), all or nothing:
     ``fit.json`` (``comparison`` and each pair's fit under ``fits``), ``comparison.csv`` and, if
     ``figures``, ``<azimuthal>+<axial>_<experiment>.png`` for each pair and experiment."""
-    from ._comparison import comparison_csv
+    from .._comparison._compare_pairs import comparison_csv
 
     with atomic_output_dir(out_dir) as tmp:
         with open(tmp / "fit.json", "w") as fh:
             json.dump(result.as_dict(), fh, indent=2)
         (tmp / "comparison.csv").write_text(comparison_csv(result))
         if figures:
-            from ._plots import fit_figures
+            from ._figures import fit_figures
 
             for lab, fit in zip(result.labels, result.fits):
                 save_figures({f"{lab}_{name}": fig for name, fig in fit_figures(fit).items()}, tmp)
