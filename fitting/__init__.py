@@ -10,13 +10,27 @@ with its Gauss-Newton standard error, the fitted Lambda of each experiment, and 
 when the data cannot identify a parameter. The surface models are the calibration file's
 (``[model]``, a ``jaxdrum.Models``; default Zik + Eq. [2]); ``[fit] models = [...]`` fits several
 pairs to the same data and ``compare`` ranks them (AIC, BIC, Akaike weights, likelihood-ratio
-tests of nested pairs: ``_compare``). ``[fit] starts = N`` and ``[fit] bootstrap = B`` add a
+tests of nested pairs: ``_comparison``). ``[fit] starts = N`` and ``[fit] bootstrap = B`` add a
 Sobol multi-start (distinct minima) and a residual bootstrap (percentile intervals), run as
 batched, vmapped fits in-process or on a Dask cluster (``_ensemble``). ``jaxdrum fit CALIB.toml``
 runs it from the command line. jaxdrum itself never imports this package.
 
 The public names below are imported on first use, so that loading the ``jaxdrum fit`` command
 (``fitting.cli``) keeps ``jaxdrum --help`` and ``jaxdrum run`` fast.
+
+Layout (private subpackages, lowest layer first; a module imports only from its own layer or
+lower ones):
+
+- ``_problem``: the calibration problem: fitted parameters and their coordinates, profile CSVs,
+  model pairs, the ``Calibration`` type and the calibration file's parsers.
+- ``_least_squares``: one least-squares fit's numerics: the compiled objective, the optimiser,
+  the Gauss-Newton uncertainty.
+- ``_ensemble``: batched fits: the lane program, the per-lane optimiser, where chunks run,
+  the multi-start and the bootstrap.
+- ``_fit``: ``fit`` and ``FitResult``, the Lambda-only-bounded test, ``paper_target_eta``.
+- ``_comparison``: ``compare``: the criteria, the ranking and nested tests, the result, the table.
+- ``_forward``: the model at given parameters: predictions, synthetic data, uncertainty bands.
+- ``_outputs``: fit.json and the figures.
 """
 
 import importlib
@@ -26,9 +40,9 @@ _EXPORTS = {
     "profile_band": "_forward._bands",
     "Calibration": "_problem._calibration",
     "Experiment": "_problem._calibration",
-    "load_calibration": "_problem._calibration",
-    "parse_calibration": "_problem._calibration",
-    "FitResult": "_fit._fit",
+    "load_calibration": "_problem._calibration_file",
+    "parse_calibration": "_problem._calibration_file",
+    "FitResult": "_fit._fit_result",
     "fit": "_fit._fit",
     "ProblemData": "_least_squares._objective",
     "compiled_loss": "_least_squares._objective",
@@ -36,9 +50,9 @@ _EXPORTS = {
     "pack": "_least_squares._objective",
     "write_fit": "_outputs._write",
     "write_comparison": "_outputs._write",
-    "ComparisonResult": "_comparison._compare_pairs",
+    "ComparisonResult": "_comparison._comparison_result",
     "compare": "_comparison._compare_pairs",
-    "comparison_table": "_comparison._compare_pairs",
+    "comparison_table": "_comparison._comparison_table",
     "DEFAULT_PARAMETERS": "_problem._model_pairs",
     "FITTABLE": "_problem._parameters",
     "Profile": "_problem._profiles",
@@ -50,9 +64,9 @@ _EXPORTS = {
     "read_azimuthal_profile": "_problem._profiles",
     "model_heights": "_forward._predict",
     "predict": "_forward._predict",
-    "synthetic_heights": "_forward._predict",
+    "synthetic_heights": "_forward._synthetic",
     "model_cross_sections": "_forward._predict",
-    "sample_cross_section": "_forward._predict",
+    "sample_cross_section": "_forward._synthetic",
     "PAPER_TABLE1": "_fit._paper_target",
     "TargetResult": "_fit._paper_target",
     "paper_target_eta": "_fit._paper_target",

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     from jaxdrum._internal import add_cluster_arguments
 
-    add_cluster_arguments(p, devices=False)  # (the fits run on one device: fitting/_ensemble.py)
+    add_cluster_arguments(p, devices=False)  # (the fits run on one device: fitting/_ensemble/_program.py)
     p.set_defaults(func=_cmd_fit)
 
 
@@ -127,7 +127,7 @@ def _cmd_fit(args) -> int:
 
     import jaxdrum
 
-    from ._problem._calibration import load_calibration
+    from ._problem._calibration_file import load_calibration
 
     with warnings.catch_warnings(record=True) as caught:  # (a ProfileWarning: one line each)
         warnings.simplefilter("always")
@@ -169,7 +169,8 @@ def _cmd_fit(args) -> int:
 
 def _cmd_compare(args, cal) -> int:
     """``[fit] models``: fit every pair, print each fit and the comparison table, write all."""
-    from ._comparison._compare_pairs import compare, comparison_table
+    from ._comparison._compare_pairs import compare
+    from ._comparison._comparison_table import comparison_table
     from ._outputs._write import write_comparison
 
     t0 = time.perf_counter()

@@ -98,7 +98,7 @@ def test_one_table_of_units():
     assert set(INPUT_UNITS) == set(jaxdrum.INPUT_FIELDS) | {"critical_speed_fraction"}
     for f in jaxdrum.INPUT_FIELDS:
         assert KEY_UNITS[jaxdrum._internal.SCENE_KEY[f]] == INPUT_UNITS[f]
-        assert fitting._params.FITTABLE[f][2] in (INPUT_UNITS[f], "-", "degrees")
+        assert fitting._problem._parameters.FITTABLE[f][2] in (INPUT_UNITS[f], "-", "degrees")
         assert RANGES[f].unit in (INPUT_UNITS[f], "", "degrees")
     assert RANGES["granular_viscosity"].unit == "Pa s" and RANGES["fill"].unit == ""
     assert output_units("sensitivities.V_disp.eta") == "m / (Pa s)" and output_units("axial.V_disp") == "m"

@@ -7,62 +7,43 @@ likelihood-ratio p (from chi^2 as if the sigmas were right) are kept beside them
 Each pair is an ordinary ``fit`` of its own calibration (``Calibration.comparison``: same
 experiments, the pair's models, parameters and starting guesses), so each gets the standard
 errors, identifiability and "Lambda is only bounded" warnings of a single fit. The statistics
-are in ``_compare`` (conventions there: with a sigma column AIC = chi^2 + 2 k and BIC =
+are in ``_criteria`` (conventions there: with a sigma column AIC = chi^2 + 2 k and BIC =
 chi^2 + k ln n, the Gaussian log-likelihood up to a constant shared by all models; without,
 n ln(RSS / n) in place of chi^2). Nested pairs: chord within zik and within rajchenbach (the
 Lambda -> infinity limit, a boundary of the richer model's space, so p = 0.5 P(chi^2_1 > LR) for
 one extra parameter; Self & Liang 1987), with the same axial model and the simpler pair's fitted
-parameters among the richer's. Parabola and end_wall are not nested (``_models.NOT_NESTED_AXIAL``).
+parameters among the richer's. Parabola and end_wall are not nested (``_problem._model_pairs.NOT_NESTED_AXIAL``).
 A nested test gets no p-value where an extra parameter of the richer model other than the one that
 carries Lambda (the boundary parameter) is not identified by its fit (the fit's identifiability
 diagnosis, a bound of its range, or a relative standard error above ``MAX_RELATIVE_STDERR``):
 Rajchenbach's flux_exponent near the chord limit, a parameter present only under the alternative,
 where neither the chi^2 nor the F reference distribution holds (Davies 1977); it reads "not
 identified".
+
+The result and its fit.json: ``_comparison_result``; comparison.csv and the printed table:
+``_comparison_table``.
 """
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import io
 import math
 
 import numpy as np
 
 from jaxdrum import InputError
 
-from .._ensemble._multistart import on_cluster, wants_cluster
-from .._fit._fit import FitResult, fit
+from .._ensemble._dispatch import on_cluster, wants_cluster
+from .._fit._fit import fit
+from .._fit._fit_result import FitResult
+from .._fit._lambda_bounds import lambda_field
 from .._problem._calibration import Calibration
 from .._problem._model_pairs import NESTED_AZIMUTHAL, NOT_NESTED_AXIAL, label
 from .._problem._parameters import unit
 from . import _criteria
+from ._comparison_result import ComparisonResult
 
-CONVENTION_SIGMA = (
-    "Gaussian errors with the profiles' sigma (known): -2 ln L = chi2 + const (the same const for every model), "
-    "AIC = chi2 + 2k, BIC = chi2 + k ln n, LR = chi2_simple - chi2_rich"
-)
-CONVENTION_RSS = (
-    "Gaussian errors of one unknown sigma (no sigma column, fitted as RSS/n): -2 ln L = n ln(RSS/n) + const, "
-    "AIC = n ln(RSS/n) + 2k, BIC = n ln(RSS/n) + k ln n (the variance parameter, common to all, not counted), "
-    "LR = n ln(RSS_simple/RSS_rich)"
-)
-CONVENTION_Q = (
-    "overdispersion-corrected (Burnham & Anderson 2002, Sect. 2.5): c_hat = max(1, chi2/dof) of the largest model, "
-    "QAIC = chi2/c_hat + 2K, QBIC = chi2/c_hat + K ln n, K = k + 1 when c_hat > 1 (else k); ranked by QAIC; "
-    "nested pairs: F = (delta chi2 / q) / (chi2_rich / dof_rich), p from the F distribution (boundary mixture); "
-    "goodness of fit p = P(chi2_dof >= chi2), rejected below 0.01. aic, bic, delta_aic, delta_bic, akaike_weight "
-    "(also as *_raw) and LR, p_value_raw are the raw criteria, as if the sigmas were right"
-)
-CONVENTION_Q_RSS = (
-    "no sigma column: the noise variance is fitted (n ln(RSS/n)), c_hat = 1, QAIC = AIC, QBIC = BIC; nested pairs: "
-    "F = ((RSS_simple - RSS_rich) / q) / (RSS_rich / dof_rich), p from the F distribution (boundary mixture); "
-    "no goodness-of-fit test"
-)
 #: relative standard error of an extra parameter above which a nested test reports "not identified"
 MAX_RELATIVE_STDERR = 1.0
-REJECTED_ALL = "every model is rejected by the data"
 BOUNDARY_TEST = (
     "simpler model on the boundary of the richer one's space (Lambda -> infinity): LR ~ 0.5 chi2_(q-1) + 0.5 chi2_q "
     "under the simpler model (Self & Liang 1987), q = k_rich - k_simple; p = 0.5 P(chi2_(q-1) >= LR) + 0.5 P(chi2_q >= LR)"
@@ -72,69 +53,6 @@ BOUNDARY_F_TEST = (
     "model's residuals: p = 0.5 P(F_(q-1, dof_rich) >= q F / (q-1)) + 0.5 P(F_(q, dof_rich) >= F), the first term "
     "0 for q = 1 (Self & Liang 1987 with chi2_j / j replaced by F_(j, dof_rich))"
 )
-
-
-@dataclasses.dataclass
-class ComparisonResult:
-    """The fits of every pair of models and their comparison.
-
-    Attributes:
-        calibration: the calibration (its ``comparison`` holds one calibration per pair).
-        fits: one ``FitResult`` per pair, in the order of ``[fit] models``.
-        rows: per pair, the comparison's numbers (``as_dict()["comparison"]["models"]``).
-        tests: likelihood-ratio tests of the nested pairs.
-        notes: pairs compared by QAIC/QBIC only, and why.
-        weighted: True when the profiles carry sigma (then chi2 is reported).
-        c_hat: the overdispersion factor of QAIC (1 without sigma); c_hat_model: the model it
-            came from (None without sigma).
-    """
-
-    calibration: Calibration
-    fits: tuple[FitResult, ...]
-    rows: list[dict]
-    tests: list[dict]
-    notes: list[str]
-    weighted: bool
-    c_hat: float = 1.0
-    c_hat_model: str | None = None
-
-    @property
-    def all_rejected(self) -> bool:
-        """True when every model fails the goodness-of-fit test (p < 0.01)."""
-        return bool(self.rows) and all(r["rejected"] for r in self.rows)
-
-    @property
-    def labels(self) -> list[str]:
-        return [r["model"] for r in self.rows]
-
-    def best(self) -> FitResult:
-        """The fit ranked first (smallest QAIC)."""
-        return self.fits[[r["rank"] for r in self.rows].index(1)]
-
-    def comparison_dict(self) -> dict:
-        order = sorted(range(len(self.rows)), key=lambda i: self.rows[i]["rank"])
-        return {
-            "convention": CONVENTION_SIGMA if self.weighted else CONVENTION_RSS,
-            "convention_corrected": CONVENTION_Q if self.weighted else CONVENTION_Q_RSS,
-            "ranking": [self.rows[i]["model"] for i in order],
-            "ranked_by": "QAIC (smallest first); QBIC, delta_QBIC and the raw AIC, BIC given alongside",
-            "c_hat": self.c_hat,
-            "c_hat_model": self.c_hat_model,
-            "every_model_rejected": self.all_rejected,
-            "verdict": REJECTED_ALL if self.all_rejected else None,
-            "models": self.rows,
-            "likelihood_ratio_tests": self.tests,
-            "nested_tests": self.tests,
-            "not_nested": self.notes,
-        }
-
-    def as_dict(self) -> dict:
-        """The content of fit.json for a comparison: ``comparison`` and each pair's fit."""
-        return {
-            "calibration": self.calibration.source,
-            "comparison": self.comparison_dict(),
-            "fits": {lab: f.as_dict() for lab, f in zip(self.labels, self.fits)},
-        }
 
 
 def _num(v):
@@ -230,9 +148,7 @@ def unidentified_extra(fit: FitResult, extra: list[str]) -> list[str]:
     (the boundary parameter), that its fit does not identify: the identifiability diagnosis (flat
     direction, a bound of the range, Lambda only bounded), or a relative standard error above
     ``MAX_RELATIVE_STDERR``; each as "name (why)"."""
-    from .._fit._fit import _lambda_field
-
-    boundary, _ = _lambda_field(fit.parameters)
+    boundary, _ = lambda_field(fit.parameters)
     out = []
     for f in extra:
         if f == boundary:
@@ -323,105 +239,3 @@ def compare(calibration: Calibration, progress: bool | object = False, cluster=N
     return ComparisonResult(
         calibration, tuple(fits), rows, tests, notes, bool(cals[0].weighted), c, rows[ic]["model"] if ic >= 0 else None
     )
-
-
-CSV_COLUMNS = (
-    "rank",
-    "model",
-    "azimuthal",
-    "axial",
-    "n",
-    "k",
-    "chi2",
-    "chi2_per_dof",
-    "gof_p_value",
-    "rejected",
-    "rss_m2",
-    "rms_residual_m",
-    "c_hat",
-    "qaic",
-    "delta_qaic",
-    "qaic_weight",
-    "qbic",
-    "delta_qbic",
-    "aic",
-    "delta_aic",
-    "akaike_weight",
-    "bic",
-    "delta_bic",
-    "converged",
-    "parameters",
-)
-
-
-def comparison_csv(result: ComparisonResult) -> str:
-    """comparison.csv: one row per pair of models, best first (by QAIC); ``aic`` .. ``delta_bic``
-    are the raw criteria; ``parameters`` as ``name=value+-stderr unit`` (the scaled standard error)
-    separated by ``;`` (SI units)."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(CSV_COLUMNS)
-    for r in sorted(result.rows, key=lambda r: r["rank"]):
-        params = "; ".join(f"{f}={p['value']!r}+-{p['stderr']!r} {p['unit']}" for f, p in r["parameters"].items())
-        w.writerow(["" if r[c] is None else r[c] for c in CSV_COLUMNS[:-1]] + [params])
-    return buf.getvalue()
-
-
-def _g(v, fmt=".5g") -> str:
-    return "-" if v is None else format(v, fmt)
-
-
-def _p(v) -> str:
-    return "-" if v is None else f"{v:.3g}"
-
-
-def comparison_table(result: ComparisonResult) -> str:
-    """The printed comparison: one line per pair (best first, by QAIC), then the nested tests, the
-    verdict when every model is rejected, and the notes."""
-    stat = "chi2" if result.weighted else "RSS (m^2)"
-    head = (
-        f"  {'rank':>4}  {'model':<22} {'n':>5} {'k':>2} {stat:>11} {'chi2/dof':>9} {'GOF p':>8} {'RMS (m)':>10} "
-        f"{'QAIC':>11} {'dQAIC':>8} {'weight':>7} {'QBIC':>11} {'dQBIC':>8} {'dAIC raw':>9}"
-    )
-    lines = [head]
-    for r in sorted(result.rows, key=lambda r: r["rank"]):
-        chi = r["chi2"] if result.weighted else r["rss_m2"]
-        lines.append(
-            f"  {r['rank']:>4}  {r['model']:<22} {r['n']:>5} {r['k']:>2} {_g(chi):>11} {_g(r['chi2_per_dof'], '.3g'):>9} "
-            f"{_p(r['gof_p_value']):>8} {_g(r['rms_residual_m'], '.3g'):>10} {_g(r['qaic']):>11} "
-            f"{_g(r['delta_qaic'], '.3g'):>8} {r['qaic_weight']:>7.3f} {_g(r['qbic']):>11} {_g(r['delta_qbic'], '.3g'):>8} "
-            f"{_g(r['delta_aic_raw'], '.3g'):>9}"
-        )
-        params = ", ".join(
-            f"{f} = {_g(p['value'])}" + ("" if p["stderr"] is None else f" ± {p['stderr']:.3g}") + f" {p['unit']}"
-            for f, p in r["parameters"].items()
-        )
-        lines.append(
-            f"        {params}{'' if r['converged'] else '  (NOT converged)'}{'  (rejected: p < 0.01)' if r['rejected'] else ''}"
-        )
-    if result.weighted:
-        lines.append(
-            f"  c-hat = {result.c_hat:.4g} (max(1, chi2/dof) of {result.c_hat_model}, the largest model): "
-            "QAIC = chi2/c-hat + 2K, QBIC = chi2/c-hat + K ln n, weights from QAIC; standard errors scaled by sqrt(chi2/dof) of each fit"
-        )
-    for t in result.tests:
-        head = f"  F test {t['simple']} within {t['rich']} (+{', '.join(t['extra_parameters'])}): "
-        if t["not_identified"]:
-            lines.append(
-                head
-                + f"not identified ({'; '.join(t['not_identified'])}): no p-value, the reference distribution does not hold"
-            )
-            continue
-        lines.append(
-            head + f"F = {_g(t['F'], '.4g')}, p = {_p(t['p_value'])} (F_({t['df']}, {t['df_den']}), boundary mixture); "
-            f"raw LR = {t['LR']:.4g}, raw p = {_p(t['p_value_raw'])}"
-        )
-    if result.all_rejected:
-        lines.append(
-            f"  {REJECTED_ALL} (goodness-of-fit p < 0.01 for each): the ranking says which misfit is smaller, "
-            "not that any model describes the data"
-        )
-    for note in result.notes:
-        lines.append(f"  note: {note}")
-    lines.append(f"  convention: {CONVENTION_Q if result.weighted else CONVENTION_Q_RSS}")
-    return "\n".join(lines)

@@ -9,7 +9,7 @@ import jaxdrum
 from jaxdrum import Inputs, speed_from_fraction
 
 from .._problem._parameters import physical_numpy
-from ._predict import _profile_fn
+from ._predict import axial_profile_fn
 
 
 def parameter_draws(result, n: int, seed: int = 0) -> np.ndarray:
@@ -44,7 +44,7 @@ def profile_band(result, i: int, z, n_draws: int = 200, seed: int = 0, level: fl
     ok = out["status"] == 0
     az = out["azimuthal"]
     if cal.models.axial != jaxdrum.Models().axial:  # the axial model's own profile, vmapped over the draws
-        fn = _profile_fn(cal.models, cal.settings)
+        fn = axial_profile_fn(cal.models, cal.settings)
         y = np.asarray(jax.vmap(fn, in_axes=(0, None))(Inputs(**{f: v[ok] for f, v in base.items()}), z))
         y = y[np.all(np.isfinite(y), axis=1)]
     else:

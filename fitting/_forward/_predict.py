@@ -1,7 +1,9 @@
-"""Synthetic profiles: Eq. [2] from the forward model at known parameters, plus stated noise.
+"""The forward model at a calibration's points: axial heights, cross-sections and predictions.
 
-These are for tests and examples only. They are not measurements and must never be presented as
-such (no machine-readable Chou & Lee (2009) data exist publicly).
+``model_heights`` and ``model_cross_sections`` solve cases given as ``Inputs``; ``predict``
+evaluates a calibration's axial model at its measured points through the fit's own compiled
+objective. ``axialaxial_profile_fn`` and ``curve_at`` are the compiled pieces the figures and bands
+reuse.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from jaxdrum import Inputs, SolverSettings
 
 from .._least_squares._objective import FEATURES, compiled_objective, pack
 from .._problem._calibration import Calibration
-from .._problem._parameters import to_unconstrained
+from .._problem._parameters import canonical_parameter, to_unconstrained
 
 
 def model_heights(
@@ -31,7 +33,8 @@ def model_heights(
     models = jaxdrum.Models() if models is None else models
     if models.axial != jaxdrum.Models().axial:
         return [
-            np.asarray(_profile_fn(models, settings)(x.as_arrays(), np.asarray(zi, float))) for x, zi in zip(inputs, z)
+            np.asarray(axial_profile_fn(models, settings)(x.as_arrays(), np.asarray(zi, float)))
+            for x, zi in zip(inputs, z)
         ]
     az = _solved(inputs, settings, models, "model_heights")
     return [
@@ -45,7 +48,7 @@ def model_heights(
 
 
 @functools.cache
-def _profile_fn(models, settings):
+def axial_profile_fn(models, settings):
     """jit(x, z -> the heights of ``models.axial.profile(z, x, ...)``) (m above the drum bottom;
     NaN where a section fails to solve)."""
 
@@ -57,27 +60,11 @@ def _profile_fn(models, settings):
     return jax.jit(fn)
 
 
-def synthetic_heights(
-    inputs: list[Inputs],
-    z: list[np.ndarray],
-    noise: float,
-    seed: int,
-    settings: SolverSettings = SolverSettings(),
-    models=None,
-) -> list[np.ndarray]:
-    """``model_heights`` plus independent Gaussian noise of standard deviation ``noise`` (m),
-    from ``numpy.random.default_rng(seed)``."""
-    rng = np.random.default_rng(seed)
-    return [y + rng.normal(0.0, noise, y.shape) for y in model_heights(inputs, z, settings, models)]
-
-
 def predict(calibration: Calibration, values: dict[str, float] | None = None) -> list[np.ndarray]:
     """Axial-model heights (m) at every experiment's measured z, at ``values`` of the fitted
     parameters (field names or aliases; default: the starting guesses), for the calibration's
     models, using the fit's own compiled objective (the residuals plus the data: exact for any
     axial model; None for an experiment without an axial profile)."""
-    from .._problem._parameters import canonical_parameter
-
     cal = calibration
     v = dict(zip(cal.parameters, cal.start))
     for k, x in (values or {}).items():
@@ -134,20 +121,6 @@ def curve_at(model, n_points: int, settings: SolverSettings):
     """jit((d, inputs, tier) -> model.curve_at(d, inputs, tier, n_points, settings)): the sampled
     free surface (n_points, 2) in units of R of a solved case (d in units of R, tier an int)."""
     return jax.jit(lambda d, x, tier: model.curve_at(d, x, tier, n_points, settings))
-
-
-def sample_cross_section(curve: np.ndarray, n_points: int, noise: float, seed: int, span=(0.04, 0.96)) -> np.ndarray:
-    """``n_points`` points (m) equally spaced in arc length along a dense ``curve`` (m) between
-    the fractions ``span`` of its length (away from the shell, so noise keeps them inside the
-    drum), plus independent Gaussian noise of standard deviation ``noise`` (m) on x and on y
-    (``numpy.random.default_rng(seed)``): the distance of a point from the curve then has
-    standard deviation ``noise`` too. Returns (n_points, 2)."""
-    seg = np.hypot(*np.diff(curve, axis=0).T)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    s = np.linspace(span[0], span[1], n_points) * arc[-1]
-    pts = np.stack([np.interp(s, arc, curve[:, 0]), np.interp(s, arc, curve[:, 1])], axis=1)
-    rng = np.random.default_rng(seed)
-    return pts + rng.normal(0.0, noise, pts.shape)
 
 
 def _solved(inputs, settings, models, who: str) -> dict:

@@ -1,7 +1,6 @@
 """The compiled least-squares objective: residuals of every experiment's profiles against the model.
 
-The model is a pair of surface models (``jaxdrum.Models``; default Zik + Eq. [2], whose programs
-are exactly those of the single-model fit of old): the azimuthal model solves each
+The model is a pair of surface models (``jaxdrum.Models``; default Zik + Eq. [2]): the azimuthal model solves each
 cross-section (``jaxdrum.azimuthal(..., model=)``, its lumped parameter ``lumped`` is the
 feature Lambda, its ``curve_at`` samples the surface), the axial model gives the heights along
 the axis: Eq. [2] from the features y_mid, y_end, R, L, any other through its ``profile``
@@ -13,12 +12,12 @@ cross-section's (azimuthal profile's) residual of a point is its signed distance
 free surface (positive above it, outside the bed), over sigma: the surface is sampled at
 ``CURVE_POINTS`` points by the azimuthal model's ``curve_at`` (for a flux law
 ``jaxdrum.differentiable_curve``, shot from the solved inflection distance d, so its
-derivatives carry d's implicit-function-theorem derivatives from ``solve_surface``) and the distance is to that polyline (``jaxdrum.curve_distance``). With
-``CURVE_POINTS = 257`` the polyline's error in the distance is 1.3e-7 to 8.5e-6 R for
-0.02 <= Lambda <= 50 (measured against 4001 samples for points within 0.02 R of the curve;
-129 points: up to 3.3e-5 R, 513: up to 2.2e-6 R; README, Calibration): about 1 um in a 15 cm
-drum, small against the scatter of measured or DEM cross-sections. A calibration without cross-sections compiles
-the same program as before (no curve is sampled).
+derivatives carry d's implicit-function-theorem derivatives from ``solve_surface``) and the
+distance is to that polyline (``jaxdrum.curve_distance``). With ``CURVE_POINTS = 257`` the
+polyline's error in the distance is 1.3e-7 to 8.5e-6 R for 0.02 <= Lambda <= 50 (against 4001
+samples, for points within 0.02 R of the curve; 129 points: up to 3.3e-5 R, 513: up to 2.2e-6 R):
+about 1 um in a 15 cm drum, small against the scatter of measured or DEM cross-sections. A
+calibration without cross-sections samples no curve.
 
 All experiments are evaluated together by ``jax.vmap`` over their ``Inputs`` inside one
 ``jax.jit``-compiled function, traced once per (fitted parameters, solver settings, number of
@@ -148,7 +147,7 @@ def experiment_inputs(fields: tuple[str, ...], u, data: ProblemData) -> Inputs:
     return inp
 
 
-#: The default pair (Zik + Eq. [2]): its programs are those of the single-model fit of old.
+#: The default pair (Zik + Eq. [2]).
 DEFAULT_MODELS = jaxdrum.Models()
 
 
@@ -210,7 +209,7 @@ def _residuals(feats, data: ProblemData, heights=None, curves=None):
         y_mid, y_end, R, L = (feats[:, i : i + 1] for i in range(4))
         heights = jaxdrum.axial_profile(data.z, y_mid, y_end, R, L)
     r = (data.sqrt_w * (heights - data.y)).ravel()
-    if data.az_xy.shape[1] == 0:  # no cross-sections: the axial program of old
+    if data.az_xy.shape[1] == 0:  # no cross-sections: the axial block alone
         return r
     return jnp.concatenate([r, (data.az_sqrt_w * azimuthal_distances(curves, data)).ravel()])
 
@@ -222,7 +221,7 @@ def _residual_fn(u0, feats0, data: ProblemData, fields, settings: SolverSettings
     (in du). Their values and first derivatives are exact there, and they are traced and computed
     once, not once for r, once for dr/dfeat and once for the gradient. Returns (fn, direct):
     ``direct`` is False when u enters only through the features (the default axial model without
-    cross-sections: the program of old)."""
+    cross-sections)."""
     lin_h = lin_c = None
     zero = jnp.zeros_like(u0)
     if not _axial_from_features(models):
@@ -244,7 +243,9 @@ def _residual_fn(u0, feats0, data: ProblemData, fields, settings: SolverSettings
     return fn, True
 
 
-def _evaluate(u, data: ProblemData, fields, settings, models=DEFAULT_MODELS):
+def evaluate(u, data: ProblemData, fields, settings, models=DEFAULT_MODELS):
+    """The objective at unconstrained parameters u (uncompiled; ``compiled_objective`` jits it,
+    the ensembles vmap it): the dict ``compiled_objective`` documents."""
     feats, pullback, status = jax.vjp(lambda uu: _features(uu, data, fields, settings, models), u, has_aux=True)
     n_feat = feats.size
     (J_feat,) = jax.vmap(pullback)(jnp.eye(n_feat, dtype=feats.dtype).reshape((n_feat,) + feats.shape))
@@ -262,7 +263,7 @@ def _evaluate(u, data: ProblemData, fields, settings, models=DEFAULT_MODELS):
 
 
 def _build_objective(fields: tuple[str, ...], settings: SolverSettings = SolverSettings(), models=DEFAULT_MODELS):
-    return jax.jit(functools.partial(_evaluate, fields=fields, settings=settings, models=models))
+    return jax.jit(functools.partial(evaluate, fields=fields, settings=settings, models=models))
 
 
 _objective_cache = functools.cache(_build_objective)
@@ -276,7 +277,7 @@ def compiled_objective(fields: tuple[str, ...], settings: SolverSettings = Solve
 
     Returns r (E*N + E*M,), J (E*N + E*M, p), grad (p,) of 0.5 |r|^2, features (E, 8)
     (``FEATURES``; Lambda is the azimuthal model's lumped parameter), J_features (E*8, p) and
-    status (E,) (0: ok). u is unconstrained (see ``_params``).
+    status (E,) (0: ok). u is unconstrained (see ``_problem._parameters``).
     """
     return _objective_cache(tuple(fields), settings, models)
 

@@ -4,11 +4,11 @@ Every evaluation of the objective goes through one compiled function ``evaluate(
 (``_objective.compiled_objective``), which returns the residuals r, their Jacobian J and the
 gradient of 0.5 |r|^2 in a single pass. optax's L-BFGS with its zoom (strong Wolfe) line search
 drives the optimisation: its ``value_fn`` is a ``jax.pure_callback`` into that compiled function
-(with a ``custom_vjp`` returning the gradient computed alongside), so the L-BFGS step compiles in
-about a second and the shooting solve is compiled once per calibration shape, not once more
-inside the line search. When the Gauss-Newton step predicted by J falls below 0.1 (in the
-unconstrained coordinates, i.e. about a 10 % change: inside the quadratic basin) or L-BFGS stalls, a Levenberg-Marquardt polish
-using the same J converges quadratically to the final digits. Its steps are taken in the
+(with a ``custom_vjp`` returning the gradient computed alongside), so the shooting solve is
+compiled once per calibration shape, not once more inside the line search. When the
+Gauss-Newton step predicted by J falls below 0.1 (``GN_SWITCH``, in the unconstrained coordinates,
+i.e. about a 10 % change: inside the quadratic basin) or L-BFGS stalls, a Levenberg-Marquardt
+polish using the same J converges quadratically to the final digits. Its steps are taken in the
 column-scaled space and restricted to the directions the data determine (eigenvalues of the
 scaled J^T J above 1e-10 of the largest), so a flat valley of the loss (non-identifiable
 parameters) is not wandered along.
@@ -53,8 +53,8 @@ class _Recorder:
         self.best: Evaluation | None = None
         # L-BFGS calls back into the objective from a host callback, where JAX sets the default
         # device; a different default device is a different trace context, so the compiled
-        # objective would be traced and compiled a second time (measured: twice the first fit's
-        # time). Evaluate under the caller's default device instead.
+        # objective would be traced and compiled a second time. Evaluate under the caller's
+        # default device instead.
         self.device = jax.config.jax_default_device
 
     def __call__(self, u) -> Evaluation:

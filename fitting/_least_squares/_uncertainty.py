@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from .._problem._parameters import dphysical_du, physical_numpy
+from .._problem._parameters import FITTABLE, MU_MAX, dphysical_du, physical_numpy
 from ._optimiser import RCOND
 
 CORRELATION_WARN = 0.99
@@ -146,8 +146,6 @@ U_BOUND = 25.0
 
 def _at_bound(fields: tuple[str, ...], u: np.ndarray) -> np.ndarray:
     """Per parameter, "" or which bound its unconstrained coordinate u has run to ("lower bound 0", ...)."""
-    from .._problem._parameters import FITTABLE, MU_MAX
-
     out = np.full(len(fields), "", dtype=object)
     for i, f in enumerate(fields):
         lo, hi, _ = FITTABLE[f]

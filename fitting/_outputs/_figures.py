@@ -12,7 +12,7 @@ import numpy as np
 
 import jaxdrum
 
-from .._forward._predict import _profile_fn, curve_at
+from .._forward._predict import axial_profile_fn, curve_at
 
 
 def _title(result, i: int) -> str:
@@ -90,7 +90,7 @@ def _fitted_profile(result, i: int, z) -> np.ndarray:
     x = result.inputs(i)
     if cal.models.axial == jaxdrum.Models().axial:
         return np.asarray(jaxdrum.axial_profile(z, result.y_mid[i], result.y_end[i], float(x.radius), float(x.length)))
-    return np.asarray(_profile_fn(cal.models, cal.settings)(x, np.asarray(z, float)))
+    return np.asarray(axial_profile_fn(cal.models, cal.settings)(x, np.asarray(z, float)))
 
 
 def _plot_axial(result, i: int, ax, axr):

@@ -25,10 +25,10 @@ def write_fit(result, out_dir: str | os.PathLike, figures: bool = True) -> list[
 
 
 def write_comparison(result, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
-    """Write a comparison of models (``_comparison.ComparisonResult``), all or nothing:
+    """Write a comparison of models (``ComparisonResult``), all or nothing:
     ``fit.json`` (``comparison`` and each pair's fit under ``fits``), ``comparison.csv`` and, if
     ``figures``, ``<azimuthal>+<axial>_<experiment>.png`` for each pair and experiment."""
-    from .._comparison._compare_pairs import comparison_csv
+    from .._comparison._comparison_table import comparison_csv
 
     with atomic_output_dir(out_dir) as tmp:
         with open(tmp / "fit.json", "w") as fh:

@@ -32,7 +32,7 @@ DEFAULT_PARAMETERS: dict[str, tuple[str, ...]] = {
 
 #: Nested azimuthal pairs (simpler, richer): the simpler model is a limit of the richer one with
 #: one parameter on the boundary of its space (so the likelihood-ratio statistic follows the
-#: Self & Liang 50:50 chi^2 mixture, ``_compare.boundary_lr_pvalue``).
+#: Self & Liang 50:50 chi^2 mixture, ``fitting._comparison._criteria.boundary_lr_pvalue``).
 NESTED_AZIMUTHAL: dict[tuple[str, str], str] = {
     ("chord", "zik"): "chord is zik's Lambda -> infinity limit (1 / Lambda -> 0, the boundary)",
     ("chord", "rajchenbach"): "chord is rajchenbach's Lambda_R -> infinity limit (C -> infinity, the boundary)",
