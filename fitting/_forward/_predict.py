@@ -2,7 +2,7 @@
 
 ``model_heights`` and ``model_cross_sections`` solve cases given as ``Inputs``; ``predict``
 evaluates a calibration's axial model at its measured points through the fit's own compiled
-objective. ``axialaxial_profile_fn`` and ``curve_at`` are the compiled pieces the figures and bands
+objective. ``axial_profile_fn`` and ``curve_at`` are the compiled pieces the figures and bands
 reuse.
 """
 

@@ -13,6 +13,7 @@ from jaxdrum._internal import Compute, did_you_mean, parse_compute
 
 from ._parameters import FITTABLE, canonical_parameter, to_unconstrained, unit
 
+#: the keys of [fit]
 FIT_KEYS = ("parameters", "max_iterations", "models", "starts", "bootstrap", "seed", "box")
 #: [fit] keys that every pair of a comparison of models shares
 COMMON_FIT_KEYS = ("max_iterations", "starts", "bootstrap", "seed", "box")
