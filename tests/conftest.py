@@ -43,3 +43,29 @@ def no_compile(monkeypatch):
     before = dict(_TRACE_COUNTS)
     yield
     assert dict(_TRACE_COUNTS) == before
+
+
+# The suite runs in two pytest-xdist workers, one file at a time each (`--dist loadfile`), files
+# handed out in collection order. A long file collected last leaves one worker idle while the other
+# finishes it, so the heaviest files (CPU seconds on a 2-core machine, cold compilation cache,
+# rounded from `--durations` runs) go first: longest-processing-time-first scheduling. Files not
+# listed keep their alphabetical order after these.
+HEAVIEST_FIRST = (
+    "test_stress.py",  # ~700 s: the stress grid with sensitivities, its finite differences, SciPy at 1e-12
+    "test_fitting.py",  # ~450 s
+    "test_fitting_ensembles.py",  # ~450 s
+    "test_solver_internals.py",  # ~400 s
+    "test_models.py",  # ~350 s: every model pair's programs
+    "test_sensitivity.py",  # ~350 s
+    "test_dem.py",  # ~300 s: LAMMPS pre-runs and a short drum
+    "test_fitting_azimuthal.py",  # ~250 s
+    "test_notebooks.py",  # ~200 s
+    "test_fitting_models.py",  # ~200 s
+    "test_flowing_layer.py",  # ~150 s
+    "test_notebook_numbers.py",  # ~150 s
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(HEAVIEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order within a file kept
