@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from .._outputs.results import atomic_output_dir, save_figures
-from .extract import GRID_FACTOR, LEVEL_BAND, RHO_MAX, FreeSurface
+from .free_surface import FreeSurface
+from .uncertainty import GRID_FACTOR, LEVEL_BAND, RHO_MAX
 
 METHOD = (
     "solids-fraction (tracer: occupancy; photo: grey-level) field on a grid, surface where it crosses "

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import jaxdrum
-from jaxdrum._particles.extract import _lag1
+from jaxdrum._particles.uncertainty import _lag1
 
 pytest.importorskip("skimage")
 
