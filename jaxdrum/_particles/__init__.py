@@ -1,5 +1,6 @@
-"""Particle data: the readers (``readers``), free-surface extraction (``extract``) and writing a
-free surface (``surface_output``)."""
+"""Particle data: the readers (``readers``), the free-surface extraction (``extract``, the pipeline;
+its steps ``field``, ``contour``, ``features``, ``uncertainty``, ``axial``, ``image``; the result
+types ``free_surface``) and writing a free surface (``surface_output``, ``surface_figures``)."""
 
 from .extract import extract_free_surface
 from .free_surface import FreeSurface
