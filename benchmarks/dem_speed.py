@@ -67,7 +67,8 @@ def write_input(work: Path, revolutions: float, ranks: int, same_friction: bool 
     """The in.drum ``jaxdrum dem`` writes for this scene (``lammps_input`` of its ``dem_setup``)."""
     sys.path.insert(0, str(ROOT))
     from jaxdrum import load_scene
-    from jaxdrum._dem.driver import dem_setup, lammps_input
+    from jaxdrum._dem.script import lammps_input
+    from jaxdrum._dem.setup import dem_setup
 
     scene = work / "scene.toml"
     scene.write_text(scene_text(revolutions, ranks, same_friction))

@@ -1,5 +1,5 @@
 """``jaxdrum dem SCENE.toml --out DIR``: run the DEM drum of a scene on LAMMPS (``jaxdrum._dem.driver``);
-a scene with a ``[sweep]`` is a campaign (``jaxdrum._dem.driver.run_campaign``), one case per Dask task
+a scene with a ``[sweep]`` is a campaign (``jaxdrum._dem.campaign.run_campaign``), one case per Dask task
 with ``--workers N`` / ``--scheduler ADDRESS`` / ``[compute]``, ``--resume`` skipping finished cases."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import sys
 def _cmd_campaign(args, raw) -> int:
     """A campaign scene (a [sweep] over DEM scenes): each case into OUT/<case>/, on the Dask backend
     with --workers / --scheduler / [compute]; --resume skips finished cases."""
-    from .._dem.driver import campaign_cases, run_campaign
+    from .._dem.campaign import campaign_cases, run_campaign
     from .._errors import InputError
     from .._execution.cluster import parse_compute
 
@@ -45,7 +45,8 @@ def _cmd_campaign(args, raw) -> int:
 
 
 def _cmd_dem(args) -> int:
-    from .._dem.driver import dem_setup, run_dem
+    from .._dem.driver import run_dem
+    from .._dem.setup import dem_setup
     from .._scene.scene import load_scene, read_toml
 
     def _terminate(signum, frame):  # SIGTERM like Ctrl-C: the output directory is removed, nothing written
@@ -87,7 +88,7 @@ def _cmd_dem(args) -> int:
     if not args.no_extract:
         from functools import partial
 
-        from .._dem.driver import extract_surfaces
+        from .._dem.measure import extract_surfaces
 
         extract = partial(extract_surfaces, figures=not args.no_figures)
     prov = run_dem(scene, args.out, progress=None if not args.quiet else False, extract=extract)

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from jaxdrum import load_scene, parse_scene
-from jaxdrum._dem.driver import DEM_KEYS, dem_setup, lammps_input, parse_dem_table, rayleigh_time
+from jaxdrum._dem.script import lammps_input
+from jaxdrum._dem.setup import DEM_KEYS, dem_setup, parse_dem_table, rayleigh_time
 from jaxdrum.cli import main
 
 SMALL = """

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from jaxdrum import load_scene
-from jaxdrum._dem.driver import dem_setup, lammps_input
+from jaxdrum._dem.script import lammps_input
+from jaxdrum._dem.setup import dem_setup
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -195,13 +196,13 @@ axial_feature = "y_mid"
 
 # ------------------------------------------------------------------ interrupting
 def _descendants(pid):
-    from jaxdrum._dem.driver import _descendants as desc
+    from jaxdrum._dem.runner import _descendants as desc
 
     return desc(pid)
 
 
 def _alive(pid):
-    from jaxdrum._dem.driver import _alive as alive
+    from jaxdrum._dem.runner import _alive as alive
 
     return alive(pid)
 
@@ -259,7 +260,7 @@ def test_campaign_on_two_workers_is_bit_identical_to_one_after_the_other(tmp_pat
     assert main(["dem", str(scene), "--out", str(seq), "-q", "--no-extract"]) == 0
     # on two workers, one of them killed (SIGKILL) while it runs its case: Dask runs it again
     from jaxdrum import Cluster
-    from jaxdrum._dem.driver import run_campaign
+    from jaxdrum._dem.campaign import run_campaign
     from jaxdrum._scene.scene import read_toml
 
     with Cluster(workers=2) as cluster:
