@@ -1,6 +1,6 @@
 """Reading particle data: LAMMPS custom dumps, CSV snapshots, a tracer (PEPT) trajectory, a photo.
 
-Coordinates (CONTRACT of issue 10): drum axis = z from the end wall at z = 0 to the one at z = L,
+Coordinates: drum axis = z from the end wall at z = 0 to the one at z = L,
 the axis through x = y = 0, gravity along -y, SI units (m, s). Formats:
 
 * **LAMMPS custom dump** (text, optionally gzip-compressed, ``.gz``): frames of
@@ -21,8 +21,8 @@ the axis through x = y = 0, gravity along -y, SI units (m, s). Formats:
   circle touching the image's edge, whatever the user's convention, is accepted).
 
 The readers parse whole files with numpy (one ``split`` and one float conversion per file, no
-per-line Python on the good path), so a few MB of dumps take well under a second. Every problem
-is an ``InputError`` of one line naming the file, the line or frame and what is wrong.
+per-line Python on the good path). Every problem is an ``InputError`` of one line naming the
+file, the line or frame and what is wrong.
 """
 
 from __future__ import annotations
@@ -414,7 +414,12 @@ def read_particle_data(path: str | os.PathLike, kind: str | None = None, **optio
         **options: ``centre_px=(column, row)``, ``radius_px`` (pixels) for a photo;
             ``n_blocks`` (default 8) for a tracer.
 
-    Raises ``InputError`` (one line: file, line or frame, what is wrong).
+    Returns:
+        The ``ParticleData`` (m, s; a photo's grey levels 0..1).
+
+    Raises:
+        InputError: (one line: file, line or frame, what is wrong) a missing or unreadable file,
+            an unknown kind, a malformed row or frame, or a photo without its drum circle.
     """
     p = Path(path)
     if kind is not None and kind not in KINDS:

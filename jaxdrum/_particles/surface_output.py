@@ -169,8 +169,17 @@ def surface_dict(s: FreeSurface) -> dict:
 
 def write_free_surface(surface: FreeSurface, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
     """Write azimuthal_profile.csv (x,y,sigma), axial_profile.csv (z,y,sigma; not for a photo),
-    surface.json and (optionally) azimuthal.png / axial.png into ``out_dir``, whole or not at all.
-    Returns the paths written."""
+    surface.json and (optionally) azimuthal.png / axial.png into ``out_dir``, whole or not at all
+    (for a long drum also axial_features.csv and axial_features.png).
+
+    Args:
+        surface: from ``extract_free_surface``.
+        out_dir: the output directory (replaced whole at the end).
+        figures: write the figures too.
+
+    Returns:
+        The paths written.
+    """
     with atomic_output_dir(out_dir) as tmp:
         names = write_free_surface_files(surface, tmp, figures, relative_to=out_dir)
     return [Path(out_dir) / n for n in names]
