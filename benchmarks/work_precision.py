@@ -801,7 +801,7 @@ def _speed_child(sizes: list[int]) -> None:
     n_dev = jaxdrum.use_host_devices()
     jaxdrum.enable_compilation_cache()
     from jaxdrum._execution.batch import CALLS
-    from jaxdrum._scene.scene import CHUNK_PER_DEVICE
+    from jaxdrum._scene.parsed import CHUNK_PER_DEVICE
 
     chunk = CHUNK_PER_DEVICE * n_dev
     effects = ("azimuthal",)

@@ -58,7 +58,7 @@ HARD_LANES = 1
 _STATUS_OK, _STATUS_INVALID = 0, 2
 
 #: lanes of a primary program when a chunk holds more than that per device (and a multiple of it):
-#: the scene's default lanes per device (``jaxdrum._scene.scene.CHUNK_PER_DEVICE``), so that a large
+#: the scene's default lanes per device (``jaxdrum._scene.parsed.CHUNK_PER_DEVICE``), so that a large
 #: cluster task runs the same programs, and gives the same bits, as the in-process default chunks
 PROGRAM_LANES = 256
 

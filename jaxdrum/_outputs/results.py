@@ -16,7 +16,8 @@ import numpy as np
 from .._errors import InputError
 from .._inputs.params import WARNINGS
 from .._scene.run import Results, unsolved
-from .._scene.scene import CASES_FILE, resolved_scene
+from .._scene.cases import CASES_FILE
+from .._scene.scene import resolved_scene
 
 
 def _nest(flat: dict[str, object]) -> dict:

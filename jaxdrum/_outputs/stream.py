@@ -279,7 +279,8 @@ def _finish(scene, out: Path, sdir: Path, store: Path, csv: bool, block: int) ->
     """results.json (+ results.csv) and the store, into ``out`` whole; the staging directory removed."""
     import xarray as xr
 
-    from .._scene.scene import CASES_FILE, resolved_scene
+    from .._scene.cases import CASES_FILE
+    from .._scene.scene import resolved_scene
     from .results import atomic_output_dir
 
     ds = xr.open_zarr(store)

@@ -11,56 +11,44 @@ happen in plain Python before anything is traced or compiled, and every error is
   case of a sweep (the speed must stay below critical for every swept radius);
 - exactly one of ``operation.speed`` (rad/s) and ``operation.critical_speed_fraction`` (-) may be
   given, in the base tables and the sweep together; a swept key may not also be given a base value.
+
+This module holds the ``[simulate]`` table (the solver settings a scene names), ``parse_scene`` /
+``load_scene`` and ``resolved_scene``; the keys of the other tables are in ``keys``, the sweep in
+``sweep``, case tables in ``cases``, file reading in ``reading`` and the ``Scene`` type in ``parsed``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .._axial import AXIAL_MODELS
-from .._azimuthal import AZIMUTHAL_MODELS
 from .._errors import InputError, did_you_mean
-from .._inputs.params import ALIASES, INPUT_FIELDS, Inputs, canonical_input, speed_from_fraction
-from .._inputs.validate import RANGES, SCENE_KEY, Range, check_cases, check_value, number, out_of_range, show
-from .._simulate.registry import PARAMETER_OWNER, Models, key_owner, models_from_names, require_selected
+from .._inputs.params import INPUT_FIELDS, canonical_input
+from .._inputs.validate import number, show
+from .._simulate.registry import PARAMETER_OWNER, Models, key_owner, require_selected
 from .._simulate.simulator import EFFECTS, normalise_effects
 from .._solve.surface import SOLVERS, SolverSettings
+from .cases import CASES_FILE
+from .keys import (
+    DEFAULT_CRITICAL_FRACTION,
+    DEFAULTS,
+    INPUT_KEYS,
+    SPEED_KEYS,
+    SWEEPABLE,  # noqa: F401  (jaxdrum._dem.driver imports it from here)
+    TABLE_OF,
+    check_key,
+    parse_model,
+    scalar,
+)
+from .keys import unknown_key as _unknown_key
+from .parsed import Scene
+from .reading import read_json_scene, read_toml
+from .sweep import parse_sweep
 
-_DEFAULTS = Inputs()
-
-#: Scalar scene keys (table -> key -> input field); ``operation.critical_speed_fraction`` has no
-#: field of its own: it sets ``speed`` = fraction * sqrt(g / R).
-INPUT_KEYS: dict[str, dict[str, str]] = {
-    "drum": {"radius": "radius", "length": "length"},
-    "material": {
-        "particle_density": "particle_density",
-        "solids_fraction": "solids_fraction",
-        "particle_diameter": "particle_diameter",
-        "layer_depth": "layer_depth",
-        "repose_angle": "repose_angle",
-        "granular_viscosity": "granular_viscosity",
-        "friction": "friction",
-    },
-    "operation": {"critical_speed_fraction": "critical_speed_fraction", "speed": "speed", "fill": "fill"},
-    "environment": {"gravity": "gravity"},
-    # the parameters of the surface models, one table per model ([model.<name>]); only the tables
-    # of the models a scene selects are valid in it
-    **{
-        f"model.{name}": {f: f for f in cls.parameters}
-        for registry in (AZIMUTHAL_MODELS, AXIAL_MODELS)
-        for name, cls in registry.items()
-        if cls.parameters
-    },
-}
-MODEL_KEYS = ("azimuthal", "axial")
+#: keys of ``[simulate]``
 SIMULATE_KEYS = (
     "effects",
     "sensitivities",
@@ -76,15 +64,6 @@ SIMULATE_KEYS = (
 #: keys of ``[simulate.settings]``: every field of ``SolverSettings`` (results.json writes them all,
 #: so that a run's resolved scene reruns with exactly its settings)
 SETTINGS_KEYS = tuple(f.name for f in dataclasses.fields(SolverSettings))
-SWEEPABLE = tuple(f"{t}.{k}" for t, keys in INPUT_KEYS.items() for k in keys)
-DEFAULT_CRITICAL_FRACTION = 0.6
-SPEED_KEYS = ("operation.speed", "operation.critical_speed_fraction")
-#: Largest number of cases a scene may describe (a grid sweep multiplies its list lengths).
-MAX_CASES = 10_000_000
-
-_FRACTION = Range(0.0, 1.0, why="at or above 1 the charge centrifuges and the model does not apply")
-#: table of each scene key, to point a misplaced key to its table
-_TABLE_OF = {k: t for t, keys in INPUT_KEYS.items() for k in keys}
 
 #: Accuracy presets of ``[simulate] accuracy`` and ``jaxdrum run --accuracy``, chosen from the
 #: work-precision diagram (benchmarks/results/work_precision.md; errors in units of R, worst over
@@ -97,168 +76,6 @@ ACCURACY = {
     "default": SolverSettings(),
     "high": SolverSettings(solver="dopri8", n_steps=18, tol=1e-10, fallback_rtol=1e-12),
 }
-
-
-def _unknown_key(table: str, key: str, options) -> InputError:
-    where = f"{table}.{key}" if table else key
-    if key in _TABLE_OF and _TABLE_OF[key] != table:
-        hint = f"; {key} belongs in [{_TABLE_OF[key]}] ({_TABLE_OF[key]}.{key})"
-    elif ALIASES.get(key) in _TABLE_OF and _TABLE_OF[ALIASES[key]] != table:
-        full = ALIASES[key]
-        hint = f" (did you mean {full!r}?); {full} belongs in [{_TABLE_OF[full]}]"
-    else:
-        hint = did_you_mean(key, options, ALIASES)
-    return InputError(
-        f"{where}: unknown key{hint}; valid keys{f' of [{table}]' if table else ''}: {', '.join(options)}"
-    )
-
-
-def _scalar(key: str, value) -> float:
-    """A scene value that must be one number."""
-    if isinstance(value, list):
-        raise InputError(
-            f"{key} = {show(value)}: must be a number, got a list; to vary it, list its values in [sweep] "
-            f'as "{key}" = [...]'
-        )
-    return number(key, value)
-
-
-def _check_key(key: str, value, label: str | None = None) -> None:
-    """Range-check the value of a scene key (``table.key``)."""
-    label = label or key
-    if key == "operation.critical_speed_fraction":
-        if not (math.isfinite(value) and _FRACTION.contains(value)):
-            raise out_of_range(label, value, _FRACTION)
-    else:
-        table, name = key.rsplit(".", 1)
-        check_value(INPUT_KEYS[table][name], value, label)
-
-
-#: default cases per compiled call and local device (``Scene.chunk_cases``)
-CHUNK_PER_DEVICE = 256
-
-
-@dataclasses.dataclass(frozen=True)
-class Scene:
-    """A parsed, validated scene.
-
-    Attributes:
-        values: base value of each scene key, ``"table.key" -> float`` (SI units; exactly one of
-            operation.speed (rad/s) and operation.critical_speed_fraction (-) is present; the
-            parameters of the selected models only, ``model.<name>.<field>``).
-        models: the surface models (``[model] azimuthal = ..., axial = ...``).
-        effects: effect groups to simulate.
-        sensitivities: input names to differentiate with respect to (empty: none).
-        settings: numerical settings of the surface solve.
-        axial_points: axial samples of the Chou-Lee fit.
-        chunk_size: cases per chunk of a sweep (None: ``CHUNK_PER_DEVICE`` per local device, see
-            ``chunk_cases``), split over the local devices; a chunk of more than 256 cases per
-            device that is a multiple of 256 runs as programs of 256 lanes
-            (``jaxdrum._execution.batch.PROGRAM_LANES``).
-        keep_unsolved: keep the last iterate's features of the lanes whose solve did not succeed
-            (``[simulate] keep_unsolved = true``, ``jaxdrum run --keep-unsolved``); by default they
-            are NaN in ``Results`` and every output file (``jaxdrum._scene.run.withhold_unsolved``).
-        sweep_mode: ``"grid"`` or ``"zip"``; sweep: ``"table.key" -> list of values``.
-        cases: the case table the sweep was read from (``[sweep] cases = "cases.csv"``), if any:
-            its path and the bytes read (written into the output directory as ``CASES_FILE``, so
-            that the run's results.json reruns it).
-        extra: raw tables a caller allowed (e.g. ``fit`` and ``experiment`` for calibration).
-        source: the file it came from, if any.
-    """
-
-    values: dict[str, float]
-    models: Models = Models()
-    effects: tuple[str, ...] = EFFECTS
-    sensitivities: tuple[str, ...] = ()
-    settings: SolverSettings = SolverSettings()
-    axial_points: int = 101
-    chunk_size: int | None = None
-    keep_unsolved: bool = False
-    sweep_mode: str = "grid"
-    sweep: dict[str, list[float]] = dataclasses.field(default_factory=dict)
-    cases: CaseTable | None = None
-    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
-    source: str | None = None
-
-    # ------------------------------------------------------------------ cases
-    @property
-    def chunk_cases(self) -> int:
-        """Cases per compiled call: ``chunk_size``, or by default ``CHUNK_PER_DEVICE`` (256) per
-        local device, since ``jaxdrum.BatchedSimulator`` splits a chunk over the devices and a
-        program of about 256 lanes costs least per case (measured on the 2-core machine, 10^4
-        cases: 24-25 us per case at 256 or 512 lanes per device, 39-46 us at 128 or 64)."""
-        if self.chunk_size is not None:
-            return self.chunk_size
-        import jax
-
-        return CHUNK_PER_DEVICE * jax.local_device_count()
-
-    @property
-    def n_cases(self) -> int:
-        if not self.sweep:
-            return 1
-        lengths = [len(v) for v in self.sweep.values()]
-        return math.prod(lengths) if self.sweep_mode == "grid" else lengths[0]
-
-    @property
-    def grid_shape(self) -> tuple[int, ...]:
-        """Shape of a grid sweep (one axis per swept key, in scene order); (n,) for zip; () for one case."""
-        if not self.sweep:
-            return ()
-        if self.sweep_mode == "grid":
-            return tuple(len(v) for v in self.sweep.values())
-        return (self.n_cases,)
-
-    def swept_values(self, lo: int = 0, hi: int | None = None) -> dict[str, np.ndarray]:
-        """Per-case values of each swept key, ``"table.key" -> (N,)`` in case order (C order for a
-        grid); only cases ``lo:hi`` if given (a grid's slice is built from its indices, not from the whole grid)."""
-        if not self.sweep:
-            return {}
-        keys = list(self.sweep)
-        hi = self.n_cases if hi is None else hi
-        if self.sweep_mode == "zip":
-            return {k: np.asarray(self.sweep[k], float)[lo:hi] for k in keys}
-        idx = np.unravel_index(np.arange(lo, hi), self.grid_shape)
-        return {k: np.asarray(self.sweep[k], float)[i] for k, i in zip(keys, idx)}
-
-    def case_values(self, lo: int = 0, hi: int | None = None) -> dict[str, np.ndarray]:
-        """Every scene key's value per case, ``"table.key" -> (N,)`` (the swept speed key replaces
-        the base one); only cases ``lo:hi`` if given."""
-        hi = self.n_cases if hi is None else hi
-        swept = self.swept_values(lo, hi)
-        per_case = {k: np.full(hi - lo, v, float) for k, v in self.values.items()}
-        if any(k in swept for k in SPEED_KEYS):
-            for k in SPEED_KEYS:
-                per_case.pop(k, None)
-        per_case.update(swept)
-        return per_case
-
-    def describe_case(self, i: int) -> str:
-        """``"sweep case i (key = value, ...)"``: the swept values of case i, for messages."""
-        values = ", ".join(f"{k} = {show(float(v[0]))}" for k, v in self.swept_values(i, i + 1).items())
-        return f"sweep case {i} ({values})"
-
-    def inputs(self, lo: int = 0, hi: int | None = None) -> Inputs:
-        """The cases as one ``Inputs`` of float64 arrays of shape (N,), validated (``InputError``);
-        only cases ``lo:hi`` (arrays of shape (hi - lo,)) if given."""
-        hi = self.n_cases if hi is None else hi
-        per_case = self.case_values(lo, hi)
-        n = hi - lo
-        fields = {f: np.full(n, getattr(_DEFAULTS, f), float) for f in INPUT_FIELDS}
-        for key, arr in per_case.items():
-            table, name = key.rsplit(".", 1)
-            if name != "critical_speed_fraction":
-                fields[INPUT_KEYS[table][name]] = arr
-        if "operation.critical_speed_fraction" in per_case:
-            frac = per_case["operation.critical_speed_fraction"]
-            fields["speed"] = speed_from_fraction(frac, fields["radius"], fields["gravity"])
-        if self.sweep:
-            check_cases(fields, SCENE_KEY, lambda i: self.describe_case(lo + i))
-        else:
-            check_cases({f: a[0] for f, a in fields.items()}, SCENE_KEY)
-        self.models.azimuthal.check(fields)
-        self.models.axial.check(fields, self.models.azimuthal)
-        return Inputs(**{f: np.asarray(fields[f], np.float64) for f in INPUT_FIELDS})
 
 
 # ---------------------------------------------------------------------- [simulate]
@@ -383,252 +200,30 @@ def _parse_settings(table, base: SolverSettings) -> SolverSettings:
         raise InputError(f"simulate.settings: {err}") from None
 
 
-# ---------------------------------------------------------------------- [model]
-def _parse_model(table: Mapping) -> tuple[Models, dict[str, dict]]:
-    """``[model]``: the model names, and the parameter tables of the selected models
-    (``"model.<name>" -> {field: value}``); a table of a model the scene does not select, or a key
-    of another model's, is an error naming it."""
-    for key, value in table.items():
-        if key not in MODEL_KEYS and not isinstance(value, dict):
-            raise _unknown_key(
-                "model", key, MODEL_KEYS + tuple(t.split(".", 1)[1] for t in INPUT_KEYS if t.startswith("model."))
-            )
-    models = models_from_names(table.get("azimuthal", "zik"), table.get("axial", "parabola"))
-    known = {n: cls for reg in (AZIMUTHAL_MODELS, AXIAL_MODELS) for n, cls in reg.items()}
-    out: dict[str, dict] = {}
-    for name, sub in table.items():
-        if name in MODEL_KEYS:
-            continue
-        if name not in known:
-            raise InputError(
-                f"[model.{name}]: unknown model{did_you_mean(name, list(known))}; valid: {', '.join(known)}"
-            )
-        if name not in models.names:
-            raise InputError(
-                f"[model.{name}]: parameters of the {name} model, which this scene does not select "
-                f"(model.azimuthal = {models.names[0]!r}, model.axial = {models.names[1]!r}); select it or remove the table"
-            )
-        params = known[name].parameters
-        for key in sub:
-            if key not in params:
-                owner = next((n for n, c in known.items() if key in c.parameters), None)
-                hint = f"; {key} is a parameter of the {owner} model ([model.{owner}])" if owner else ""
-                if not params:
-                    raise InputError(f"model.{name}.{key}: the {name} model has no parameters{hint}")
-                raise (
-                    _unknown_key(f"model.{name}", key, params)
-                    if not hint
-                    else InputError(
-                        f"model.{name}.{key}: not a parameter of the {name} model{hint}; valid: {', '.join(params)}"
-                    )
-                )
-        out[f"model.{name}"] = dict(sub)
-    return models, out
-
-
-# ---------------------------------------------------------------------- [sweep]
-def _sweep_entries(table: Mapping) -> dict[str, Any]:
-    """Flatten ``"operation.fill" = [...]`` and ``[sweep.operation] fill = [...]`` to ``table.key``."""
-    entries: dict[str, Any] = {}
-    for key, value in table.items():
-        if key == "mode":
-            continue
-        if isinstance(value, dict) and key == "model":
-            for name, sub in value.items():
-                for k, v in sub.items() if isinstance(sub, dict) else [("", sub)]:
-                    entries[f"model.{name}.{k}"] = v
-        elif isinstance(value, dict) and key in INPUT_KEYS:
-            for sub, v in value.items():
-                entries[f"{key}.{sub}"] = v
-        else:
-            entries[key] = value
-    return entries
-
-
-def _not_sweepable(key: str, where: str) -> InputError:
-    short = key.rsplit(".", 1)[-1]
-    short = ALIASES.get(short, short)
-    hint = (
-        f" (did you mean {_TABLE_OF[short] + '.' + short!r}?)" if short in _TABLE_OF else did_you_mean(key, SWEEPABLE)
-    )
-    return InputError(f"{where}: not a sweepable key{hint}; valid keys: {', '.join(SWEEPABLE)}")
-
-
-def _check_column(key: str, arr: np.ndarray, label, raw) -> None:
-    """Range-check the (N,) float64 values ``arr`` of scene key ``key`` at once; the first bad
-    one raises ``_check_key``'s message, with ``label(i)`` naming it and ``raw(i)`` its value as written."""
-    if key == "operation.critical_speed_fraction":
-        rng = _FRACTION
-    else:
-        table, name = key.rsplit(".", 1)
-        rng = RANGES[INPUT_KEYS[table][name]]
-    with np.errstate(invalid="ignore"):
-        bad = ~(np.isfinite(arr) & rng.contains(arr))
-    if bad.any():
-        i = int(np.argmax(bad))
-        _check_key(key, raw(i), label(i))
-
-
-def _list_values(key: str, values: list) -> list[float]:
-    """The numbers of a TOML sweep list, checked: type by type, then the ranges as one array (the
-    same messages as one value at a time; measured 10^5 values: 0.05 s against 0.4 s)."""
-    label = lambda i: f'sweep."{key}"[{i}]'
-    try:
-        arr = np.asarray(values, np.float64) if all(type(v) is float or type(v) is int for v in values) else None
-    except OverflowError:  # an integer beyond float64: the loop below says which
-        arr = None
-    if arr is None:
-        out = []
-        for i, v in enumerate(values):
-            out.append(number(label(i), v))
-            _check_key(key, v, label(i))
-        return out
-    _check_column(key, arr, label, lambda i: values[i])
-    return arr.tolist()
-
-
-#: name of the case table in an output directory (results.json's scene refers to it)
-CASES_FILE = "cases.csv"
-
-
-@dataclasses.dataclass(frozen=True)
-class CaseTable:
-    """A case table as read: its path and its bytes (``[sweep] cases``)."""
-
-    path: str
-    data: bytes = dataclasses.field(repr=False)
-
-
-def read_case_table(value, source: str | None = None) -> tuple[CaseTable, dict[str, list[float]]]:
-    """``[sweep] cases = "cases.csv"``: a CSV file with one column per scene key (the dotted keys of
-    the sweep lists, e.g. ``material.granular_viscosity``) and one row per case, read with pandas'
-    C parser (measured, 4 x 10^5 numbers: 0.03 s, against 4.7 s for the same numbers as TOML lists).
-    The path is relative to the scene file (``source``), else to the working directory. Every
-    column is validated like a sweep list; any problem is one ``InputError`` line naming the file,
-    the column and the row. Returns the table and ``"table.key" -> values`` in column order."""
-    import csv
-    import io
-
-    what = f"sweep.cases = {show(value)}"
-    if not isinstance(value, str) or not value.strip():
-        raise InputError(f"{what}: must be the path of a CSV file (one column per scene key, one row per case)")
-    path = Path(value)
-    if not path.is_absolute() and source is not None:
-        path = Path(source).parent / path
-    if path.suffix.lower() != ".csv":
-        raise InputError(f"{what}: a case table is a .csv file (one column per scene key, one row per case)")
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise InputError(f"{what}: cannot read {path} ({err.strerror or err})") from None
-    try:
-        text_head = data.split(b"\n", 1)[0].decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise InputError(f"{what}: {path} is not a UTF-8 text file (byte {err.start})") from None
-    names = [c.strip() for c in next(csv.reader([text_head]), [])]
-    if not names or not any(names):
-        raise InputError(f"{what}: {path} is empty; its first line names the columns (scene keys)")
-    for j, name in enumerate(names):
-        if name not in SWEEPABLE:
-            raise _not_sweepable(name, f'{what}: column {j + 1} "{name}"')
-        if names.index(name) != j:
-            raise InputError(f'{what}: column "{name}" appears twice (columns {names.index(name) + 1} and {j + 1})')
-    if all(k in names for k in SPEED_KEYS):
-        raise InputError(
-            f'{what}: give either a column "operation.speed" or "operation.critical_speed_fraction", not both'
-        )
-    import pandas as pd
-
-    try:
-        df = pd.read_csv(
-            io.BytesIO(data),
-            header=0,
-            names=names,
-            index_col=False,  # (else a row with a cell too many turns the first column into an index)
-            encoding="utf-8-sig",
-            skipinitialspace=True,
-            keep_default_na=False,
-            na_values=[],
-            engine="c",
-        )
-    except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as err:  # (a row with too many cells: its line)
-        raise InputError(f"{what}: {path}: {str(err).strip().splitlines()[0]}") from None
-    if len(df) == 0:
-        raise InputError(f"{what}: {path} has no rows (one row per case)")
-    if len(df) > MAX_CASES:
-        raise InputError(f"{what}: {len(df)} cases, more than the limit of {MAX_CASES}; split the table")
-    where = lambda i, name: f'{what}, row {i + 1} (case {i}), column "{name}"'
-    sweep: dict[str, list[float]] = {}
-    for name in names:
-        col = df[name]
-        if col.dtype.kind in "iuf":
-            arr = col.to_numpy(np.float64)
-        else:  # text in the column: the first cell that is not a number
-            conv = pd.to_numeric(col, errors="coerce").to_numpy(np.float64)
-            i = int(np.argmax(np.isnan(conv))) if np.isnan(conv).any() else 0
-            cell = col.iloc[i]
-            got = "an empty cell" if isinstance(cell, str) and not cell.strip() else f"{_type_of(cell)} {show(cell)}"
-            raise InputError(f"{where(i, name)}: must be a number, got {got}")
-        if np.isnan(arr).any():
-            i = int(np.argmax(np.isnan(arr)))
-            raise InputError(f"{where(i, name)} = nan: must be a number, got NaN (every case needs a value)")
-        _check_column(name, arr, lambda i, n=name: where(i, n), lambda i, a=arr: float(a[i]))
-        sweep[name] = arr.tolist()
-    return CaseTable(str(path), data), sweep
-
-
-def _type_of(cell) -> str:
-    if isinstance(cell, (bool, np.bool_)):
-        return "a boolean"
-    return "the text" if isinstance(cell, str) else type(cell).__name__
-
-
-def _parse_sweep(table: Mapping, source: str | None = None) -> tuple[str, dict[str, list[float]], CaseTable | None]:
-    mode = table.get("mode", "grid")
-    if mode not in ("grid", "zip"):
-        raise InputError(f'sweep.mode = {show(mode)}: must be "grid" or "zip"')
-    sweep: dict[str, list[float]] = {}
-    cases = None
-    entries = _sweep_entries(table)
-    if "cases" in entries:
-        lists = [k for k in entries if k != "cases"]
-        if lists:
-            raise InputError(
-                f"sweep: give the swept keys either as columns of sweep.cases or as lists, not both (lists: {', '.join(lists)})"
-            )
-        if "mode" in table and mode != "zip":
-            raise InputError(f'sweep.mode = {show(mode)}: a case table (sweep.cases) is one case per row: mode "zip"')
-        cases, sweep = read_case_table(entries["cases"], source)
-        mode = "zip"
-    for key, values in entries.items():
-        if cases is not None:
-            break
-        if key not in SWEEPABLE:
-            raise _not_sweepable(key, f'sweep."{key}"')
-        if not isinstance(values, list) or not values:
-            raise InputError(f'sweep."{key}" = {show(values)}: must be a non-empty list of numbers')
-        sweep[key] = _list_values(key, values)
-    if all(k in sweep for k in SPEED_KEYS):
-        raise InputError('sweep: give either "operation.speed" or "operation.critical_speed_fraction", not both')
-    if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
-        lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
-        raise InputError(f'sweep: mode "zip" needs lists of equal length, got {lens}')
-    n = math.prod(len(v) for v in sweep.values()) if mode == "grid" else len(next(iter(sweep.values()), []))
-    if n > MAX_CASES:
-        raise InputError(f'sweep: {n} cases (mode "{mode}"), more than the limit of {MAX_CASES}; split the sweep')
-    return mode, sweep, cases
-
-
 # ---------------------------------------------------------------------- scene
 def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple[str, ...] = ()) -> Scene:
-    """Validate a scene given as a dict (the parsed TOML). Raises ``InputError`` on any problem.
+    """Validate a scene given as a dict (the parsed TOML).
 
-    ``extra_tables`` names further top-level tables a caller accepts (kept raw in ``Scene.extra``).
+    Args:
+        data: table name -> table (``drum``, ``material``, ``operation``, ``environment``,
+            ``model``, ``simulate``, ``sweep``; ``dem`` and ``compute`` are kept raw).
+        source: the file it came from, if any (a case table's path is relative to it).
+        extra_tables: further top-level tables the caller accepts, kept raw in ``Scene.extra``.
+
+    Returns:
+        The ``Scene``, every default filled in and every case validated.
+
+    Raises:
+        InputError: one line naming the key, the value and what is valid, for any problem.
     """
     if not isinstance(data, Mapping):
         raise InputError(f"a scene must be a table of tables, got {type(data).__name__}")
-    extra_tables = tuple(extra_tables) + ("dem",) * ("dem" not in extra_tables)  # [dem]: read by jaxdrum dem (_dem.py)
-    extra_tables += ("compute",) * ("compute" not in extra_tables)  # [compute]: where batches run (_cluster.py)
+    extra_tables = tuple(extra_tables) + ("dem",) * (
+        "dem" not in extra_tables
+    )  # [dem]: read by jaxdrum dem (jaxdrum._dem)
+    extra_tables += ("compute",) * (
+        "compute" not in extra_tables
+    )  # [compute]: where batches run (jaxdrum._execution.compute)
     tables = (
         tuple(t for t in INPUT_KEYS if not t.startswith("model."))
         + ("model", "simulate", "sweep")
@@ -644,9 +239,7 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
             continue
         if tname not in tables:
             if not isinstance(table, dict):
-                where = (
-                    f"put it in [{_TABLE_OF[tname]}]" if tname in _TABLE_OF else f"valid tables: {', '.join(tables)}"
-                )
+                where = f"put it in [{TABLE_OF[tname]}]" if tname in TABLE_OF else f"valid tables: {', '.join(tables)}"
                 raise InputError(f"{tname} = {show(table)}: values belong in a table, not at the top level; {where}")
             raise InputError(
                 f"[{tname}]: unknown table{did_you_mean(tname, tables)}; valid tables: {', '.join(tables)}"
@@ -654,23 +247,23 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
         if not isinstance(table, dict):
             raise InputError(f"{tname} = {show(table)}: must be a table [{tname}]")
         if tname == "model":
-            kwargs["models"], model_tables = _parse_model(table)
+            kwargs["models"], model_tables = parse_model(table)
             for sub, sub_table in model_tables.items():
                 for key, value in sub_table.items():
                     name = f"{sub}.{key}"
-                    given[name] = _scalar(name, value)
-                    _check_key(name, value)
+                    given[name] = scalar(name, value)
+                    check_key(name, value)
         elif tname == "simulate":
             kwargs.update(_parse_simulate(table))
         elif tname == "sweep":
-            sweep_mode, sweep, cases = _parse_sweep(table, source)
+            sweep_mode, sweep, cases = parse_sweep(table, source)
         else:
             for key, value in table.items():
                 if key not in INPUT_KEYS[tname]:
                     raise _unknown_key(tname, key, tuple(INPUT_KEYS[tname]))
                 name = f"{tname}.{key}"
-                given[name] = _scalar(name, value)
-                _check_key(name, value)  # the value as written, for the message
+                given[name] = scalar(name, value)
+                check_key(name, value)  # the value as written, for the message
     speeds = [k for k in SPEED_KEYS if k in given or k in sweep]
     if len(speeds) > 1:
         got = ", ".join(f"{k} = {show(given[k])}" if k in given else f"{k} swept" for k in speeds)
@@ -700,7 +293,7 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
         for key, field in keys.items():
             name = f"{table}.{key}"
             if name not in values and name not in SPEED_KEYS:
-                values[name] = float(getattr(_DEFAULTS, field))
+                values[name] = float(getattr(DEFAULTS, field))
     if "compute" in extra:
         from .._execution.cluster import parse_compute
 
@@ -712,52 +305,21 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
     return scene
 
 
-def read_toml(path: str | os.PathLike, what: str = "scene") -> dict:
-    """Parse a TOML file; any problem (missing, unreadable, not UTF-8, invalid TOML) raises
-    ``InputError`` with one line naming the file."""
-    p = Path(path)
-    try:
-        text = p.read_bytes()
-    except OSError as err:
-        raise InputError(f"{p}: cannot read {what} file ({err.strerror or err})") from None
-    try:
-        return tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError as err:
-        raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(f"{p}: invalid TOML: {err}") from None
-    except RecursionError:  # arrays or inline tables nested deeper than Python's recursion limit
-        raise InputError(f"{p}: invalid {what} file: arrays or tables nested too deeply") from None
-    except ValueError as err:  # an integer of more than sys.get_int_max_str_digits() digits
-        raise InputError(f"{p}: invalid {what} file: {str(err).split(';')[0]}") from None
-
-
-def read_json_scene(path: str | os.PathLike) -> dict:
-    """The scene of a JSON file: a run's results.json (its resolved ``scene``) or a scene written
-    as JSON; ``InputError`` with one line naming the file for anything else."""
-    import json
-
-    p = Path(path)
-    try:
-        data = json.loads(p.read_bytes().decode("utf-8"))
-    except OSError as err:
-        raise InputError(f"{p}: cannot read scene file ({err.strerror or err})") from None
-    except UnicodeDecodeError as err:
-        raise InputError(f"{p}: not a UTF-8 text file (byte {err.start})") from None
-    except json.JSONDecodeError as err:
-        raise InputError(f"{p}: invalid JSON: {err}") from None
-    except RecursionError:
-        raise InputError(f"{p}: invalid scene file: arrays or objects nested too deeply") from None
-    except ValueError as err:  # an integer of more than sys.get_int_max_str_digits() digits
-        raise InputError(f"{p}: invalid scene file: {str(err).split(';')[0]}") from None
-    if isinstance(data, dict) and "scene" in data and "n_cases" in data:
-        data = data["scene"]  # a results.json: rerun its resolved scene
-    return data
-
-
 def load_scene(path: str | os.PathLike | None = None, *, extra_tables: tuple[str, ...] = ()) -> Scene:
-    """Read and validate a scene TOML file; ``None`` gives Table I. Raises ``InputError``
-    (prefixed with the file name) for an unreadable file, invalid TOML or any bad value."""
+    """Read and validate a scene file.
+
+    Args:
+        path: a TOML scene, or a JSON one (a scene written as JSON, or a run's results.json, whose
+            resolved scene it reruns); ``None`` gives Table I.
+        extra_tables: further top-level tables the caller accepts (``parse_scene``).
+
+    Returns:
+        The ``Scene``.
+
+    Raises:
+        InputError: one line prefixed with the file name, for an unreadable file, invalid TOML or
+            JSON, or any bad value.
+    """
     if path is None:
         return parse_scene({}, extra_tables=extra_tables)
     data = read_json_scene(path) if Path(path).suffix == ".json" else read_toml(path)
@@ -768,7 +330,8 @@ def load_scene(path: str | os.PathLike | None = None, *, extra_tables: tuple[str
 
 
 def resolved_scene(scene: Scene) -> dict:
-    """The scene with every default filled in, as written at the top of results.json."""
+    """The scene with every default filled in, as written at the top of results.json: a dict that
+    ``parse_scene`` reads back into the same scene (every solver setting included)."""
     out: dict[str, Any] = {}
     if scene.models != Models():
         out["model"] = {"azimuthal": scene.models.names[0], "axial": scene.models.names[1]}

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from jaxdrum._errors import InputError
-from jaxdrum._scene.scene import CASES_FILE, load_scene, parse_scene, read_case_table, resolved_scene
+from jaxdrum._scene.cases import CASES_FILE, read_case_table
+from jaxdrum._scene.scene import load_scene, parse_scene, resolved_scene
 from jaxdrum.cli import main
 
 SETTINGS = """
