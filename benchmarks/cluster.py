@@ -17,7 +17,7 @@ the two cores.
 
 Per-task overhead: 400 tasks of 8 cases each (about 1 ms of work), on the cluster and in-process.
 Chunk sizes: the in-process default (256 cases per device) and the cluster's default
-(``jaxdrum._execution.cluster.CLUSTER_CHUNK``), which runs the same 256-lane programs (bit-identical).
+(``jaxdrum._execution.compute.CLUSTER_CHUNK``), which runs the same 256-lane programs (bit-identical).
 Calibration ensembles: 64 bootstrap refits of the shipped two-profile example (``fitting``), in
 process and on the cluster. Peak memory: each streamed sweep runs in a subprocess of its own
 (``--memory N``), which reports its peak resident set (``VmHWM``).
@@ -125,8 +125,10 @@ def main() -> None:
     import jax
 
     from jaxdrum._execution.batch import batched_simulator
-    from jaxdrum._execution.cluster import CLUSTER_CHUNK, Cluster, Program, run_batched_on
+    from jaxdrum._execution.cluster import Cluster, run_batched_on
+    from jaxdrum._execution.compute import CLUSTER_CHUNK
     from jaxdrum._execution.sweep import run_batched
+    from jaxdrum._execution.tasks import Program
 
     jaxdrum.enable_compilation_cache()
     n = 1 << (15 if args.quick else 17)
@@ -269,7 +271,7 @@ def jax_leaves(x):
 
 
 def _report(rows, overhead, ensembles, mem, load0, load1, quick) -> None:
-    from jaxdrum._execution.cluster import CLUSTER_CHUNK
+    from jaxdrum._execution.compute import CLUSTER_CHUNK
 
     big = CLUSTER_CHUNK
     b = rows[big]

@@ -15,8 +15,8 @@ import numpy as np
 
 from .._errors import InputError
 from .._inputs.params import WARNINGS
-from .._scene.run import Results, unsolved
 from .._scene.cases import CASES_FILE
+from .._scene.run import Results, unsolved
 from .._scene.scene import resolved_scene
 
 

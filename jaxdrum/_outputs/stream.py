@@ -189,8 +189,8 @@ def stream_scene(
     import jax
 
     from .._execution.batch import batched_simulator
-    from .._execution.cluster import Program
     from .._execution.sweep import chunk_length
+    from .._execution.tasks import Program
     from .._scene.scene import resolved_scene
 
     n = scene.n_cases

@@ -121,7 +121,8 @@ def run_scene(scene: Scene | str | None = None, progress: bool | None = None, cl
     inputs = scene.inputs()
     fn_args = simulator_args(scene)
     if cluster is None and "compute" in scene.extra:
-        from .._execution.cluster import Cluster, scene_compute
+        from .._execution.cluster import Cluster
+        from .._execution.compute import scene_compute
 
         compute = scene_compute(scene)
         if not compute.in_process:
@@ -130,7 +131,9 @@ def run_scene(scene: Scene | str | None = None, progress: bool | None = None, cl
     if cluster is None:
         raw = run_batched(batched_simulator(*fn_args), inputs, scene.chunk_cases, progress)
     else:
-        from .._execution.cluster import Program, run_batched_on, scene_compute, task_chunk
+        from .._execution.cluster import run_batched_on
+        from .._execution.compute import scene_compute, task_chunk
+        from .._execution.tasks import Program
 
         chunk = task_chunk(scene, scene_compute(scene))
         raw = run_batched_on(cluster, Program(batched_simulator, fn_args), inputs, chunk, progress)

@@ -295,7 +295,7 @@ def parse_scene(data: Mapping, *, source: str | None = None, extra_tables: tuple
             if name not in values and name not in SPEED_KEYS:
                 values[name] = float(getattr(DEFAULTS, field))
     if "compute" in extra:
-        from .._execution.cluster import parse_compute
+        from .._execution.compute import parse_compute
 
         parse_compute(extra["compute"])
     scene = Scene(values=values, sweep_mode=sweep_mode, sweep=sweep, cases=cases, extra=extra, source=source, **kwargs)

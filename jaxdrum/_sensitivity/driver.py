@@ -61,7 +61,9 @@ def scene_model(scene, outputs: tuple[str, ...] | None = None, progress: bool | 
         if cluster is None:
             raw = run_batched(fn, cases.inputs(), scene.chunk_cases, progress)
         else:
-            from .._execution.cluster import Program, run_batched_on, scene_compute, task_chunk
+            from .._execution.cluster import run_batched_on
+            from .._execution.compute import scene_compute, task_chunk
+            from .._execution.tasks import Program
 
             chunk = task_chunk(scene, scene_compute(scene))
             raw = run_batched_on(cluster, Program(batched_simulator, fn_args), cases.inputs(), chunk, progress)

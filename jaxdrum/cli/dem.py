@@ -13,7 +13,7 @@ def _cmd_campaign(args, raw) -> int:
     with --workers / --scheduler / [compute]; --resume skips finished cases."""
     from .._dem.driver import campaign_cases, run_campaign
     from .._errors import InputError
-    from .._execution.cluster import parse_compute
+    from .._execution.compute import parse_compute
 
     try:
         compute = parse_compute(raw.get("compute"))
@@ -128,7 +128,7 @@ def register(subparsers) -> None:
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures of the extracted surfaces")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     p.add_argument("--resume", action="store_true", help="campaign: skip the cases whose output directory is complete")
-    from .._execution.cluster import add_cluster_arguments
+    from .._execution.compute import add_cluster_arguments
 
     add_cluster_arguments(p, devices=False)
     p.set_defaults(func=_cmd_dem)

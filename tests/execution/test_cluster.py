@@ -22,8 +22,12 @@ import pytest
 import jaxdrum
 import jaxdrum.cli
 from jaxdrum._execution import cluster as _cluster
+from jaxdrum._execution import compute as _compute
+from jaxdrum._execution import tasks as _tasks
 from jaxdrum._execution.batch import batched_simulator
-from jaxdrum._execution.cluster import Cluster, Program, parse_compute, run_batched_on
+from jaxdrum._execution.cluster import Cluster, run_batched_on
+from jaxdrum._execution.compute import parse_compute
+from jaxdrum._execution.tasks import Program
 from jaxdrum._outputs.stream import open_results, stream_dir, stream_scene
 from jaxdrum._scene.run import simulator_args
 
@@ -84,17 +88,17 @@ def test_reference_is_a_real_sweep(reference):
 
 
 def test_cluster_bit_identical_and_compiles_once_per_worker(scene, reference, cluster):
-    before = cluster.client.run(lambda: dict(_cluster.CHUNKS_EVALUATED))
+    before = cluster.client.run(lambda: dict(_tasks.CHUNKS_EVALUATED))
     got = jaxdrum.run_scene(scene, progress=False, cluster=cluster)
     _assert_identical(reference, got)
-    after = cluster.client.run(lambda: dict(_cluster.CHUNKS_EVALUATED))
-    built = cluster.client.run(lambda: len(_cluster._PROGRAMS))
+    after = cluster.client.run(lambda: dict(_tasks.CHUNKS_EVALUATED))
+    built = cluster.client.run(lambda: len(_tasks._PROGRAMS))
     done = sum(sum(v.values()) for v in after.values()) - sum(sum(v.values()) for v in before.values())
     assert done == 3  # three chunks, each evaluated once
     assert all(n <= 1 for n in built.values())  # one compiled program per worker process, reused
     # a second run reuses the workers' programs: nothing is built again
     _assert_identical(reference, jaxdrum.run_scene(scene, progress=False, cluster=cluster))
-    assert cluster.client.run(lambda: len(_cluster._PROGRAMS)) == built
+    assert cluster.client.run(lambda: len(_tasks._PROGRAMS)) == built
 
 
 def _set_program_lanes(n):
@@ -154,7 +158,7 @@ def test_worker_killed_mid_sweep(scene, reference, cluster):
             err.append(e)
 
     # the workers forget their compiled program, so the victim is busy loading it again when killed
-    client.run(lambda: _cluster._PROGRAMS.clear())
+    client.run(lambda: _tasks._PROGRAMS.clear())
     thread = threading.Thread(target=run)
     thread.start()
     deadline, busy = time.monotonic() + 60, False
@@ -210,13 +214,13 @@ def test_sensitivity_command_on_a_running_scheduler(cluster, tmp_path):
     scene.write_text(SOBOL_SCENE)
     here, there = tmp_path / "here", tmp_path / "there"
     assert jaxdrum.cli.main(["sensitivity", str(scene), "--out", str(here), "-q", "--no-figures"]) == 0
-    before = cluster.client.run(lambda: sum(_cluster.CHUNKS_EVALUATED.values()))
+    before = cluster.client.run(lambda: sum(_tasks.CHUNKS_EVALUATED.values()))
     address = cluster.client.scheduler.address
     code = jaxdrum.cli.main(
         ["sensitivity", str(scene), "--scheduler", address, "--out", str(there), "-q", "--no-figures"]
     )
     assert code == 0
-    after = cluster.client.run(lambda: sum(_cluster.CHUNKS_EVALUATED.values()))
+    after = cluster.client.run(lambda: sum(_tasks.CHUNKS_EVALUATED.values()))
     assert sum(after.values()) - sum(before.values()) == 8 * 4 // 8  # N (k + 2) samples in chunks of 8
     a, b = (json.loads((d / "sobol.json").read_text()) for d in (here, there))
     a.pop("seconds"), b.pop("seconds")  # (wall times)
@@ -229,10 +233,10 @@ def test_task_chunk_defaults_to_the_in_process_programs(scene):
     (whose programs it then runs: ``test_batch.test_large_chunks_run_the_default_programs``);
     a chunk size the user gives is kept."""
     default = dataclasses.replace(scene, chunk_size=None)
-    c = _cluster.task_chunk(default, parse_compute(None))
-    assert c % default.chunk_cases == 0 and c >= _cluster.CLUSTER_CHUNK // 2
-    assert _cluster.task_chunk(scene, parse_compute(None)) == 8  # [simulate] chunk_size = 8
-    assert _cluster.task_chunk(default, parse_compute({"chunk_size": 100})) == 100
+    c = _compute.task_chunk(default, parse_compute(None))
+    assert c % default.chunk_cases == 0 and c >= _compute.CLUSTER_CHUNK // 2
+    assert _compute.task_chunk(scene, parse_compute(None)) == 8  # [simulate] chunk_size = 8
+    assert _compute.task_chunk(default, parse_compute({"chunk_size": 100})) == 100
 
 
 def test_compute_table_errors():
@@ -268,17 +272,17 @@ def test_streamed_interrupt_and_resume(scene, reference, tmp_path):
     staged = stream_dir(out)
     assert (staged / "blocks_done.txt").read_text().split() == ["0"]  # ... only the resumable store
     evaluated = []
-    original = _cluster.Program.build
+    original = _tasks.Program.build
 
     def counting(self):
         fn = original(self)
         return lambda x: (evaluated.append(1), fn(x))[1]
 
-    _cluster.Program.build = counting
+    _tasks.Program.build = counting
     try:
         summary = stream_scene(scene, out, block_chunks=1, resume=True, progress=False)
     finally:
-        _cluster.Program.build = original
+        _tasks.Program.build = original
     assert len(evaluated) == 2  # only the two chunks not on disk
     assert summary["status_counts"] == {"ok": 24} and not staged.exists()
     assert sorted(p.name for p in out.iterdir()) == [".jaxdrum-output", "results.csv", "results.json", "results.zarr"]
