@@ -3,9 +3,7 @@
 ``compiled_simulator`` is one pure, vmapped XLA program: under ``vmap`` the lanes of a batch run
 in lockstep, so the fallback tiers of the shooting solve (``jaxdrum._solve.surface``, *Hard lanes*),
 each a ``lax.while_loop`` that runs while some lane needs it, cost the whole batch as soon as one
-lane needs them, and tracing and compiling them costs every scene, hard lanes or not (measured on
-main before this driver, 256 lanes: primary tier alone 2.9 s trace + 3.1 s compile, 26-29 us per
-case; with the tiers gated in, 7.7 s + 7.6 s and 31-37 us per case with no lane needing them).
+lane needs them, and tracing and compiling them costs every scene, hard lanes or not.
 
 ``BatchedSimulator`` evaluates a chunk in two programs instead:
 
@@ -50,9 +48,7 @@ from .._inputs.params import INPUT_FIELDS, Inputs
 from .exported import load_or_export
 
 #: lanes per device in a re-solve of the lanes the primary program left unsolved (one compiled
-#: shape). One: no hard lane waits for another (measured, 100 hard lanes of a 10^4-case sweep, 21
-#: of them tier 2, 2 devices: 1.48 s at 1 lane, 1.61 s at 2, 1.68 s at 4, 1.95 s at 8; at 8
-#: without the error-estimate grouping 4.67 s)
+#: shape). One: no hard lane waits for another (the fastest in benchmarks of 1, 2, 4 and 8 lanes)
 HARD_LANES = 1
 
 _STATUS_OK, _STATUS_INVALID = 0, 2

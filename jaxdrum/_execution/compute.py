@@ -41,7 +41,15 @@ class Compute:
 
 
 def parse_compute(table: Any) -> Compute:
-    """Validate a ``[compute]`` table; ``InputError`` with one line naming the key."""
+    """Validate a ``[compute]`` table (``None``: in-process).
+
+    Returns:
+        The ``Compute``.
+
+    Raises:
+        InputError: one line naming the key: unknown, a value outside what is valid, or both
+            ``scheduler`` and ``workers``.
+    """
     from .._errors import did_you_mean
 
     if table is None:

@@ -1,9 +1,8 @@
 """Compiled entry points kept on disk as ``jax.export`` programs, so that a warm process skips
 tracing.
 
-A warm ``jaxdrum run`` used to spend most of its time tracing diffrax and optimistix again (9.3 s
-of a 12 s Table I run on the 2-core machine, for a 0.4 ms solve): the persistent compilation cache
-skips XLA's compile, not JAX's trace, which has to run to produce the program whose hash is the
+Without it a warm ``jaxdrum run`` spends most of its time tracing diffrax and optimistix again: the
+persistent compilation cache skips XLA's compile, not JAX's trace, which has to run to produce the program whose hash is the
 cache key. ``jax.export`` serialises the traced and lowered program (StableHLO, with its input
 and output pytrees) [jax docs, "Exporting and serializing staged-out computations"]; a process
 that finds it on disk deserialises it and calls ``Exported.call``, whose lowering is a call of the

@@ -41,10 +41,18 @@ def run_batched(fn, inputs: Inputs, chunk_size: int = 256, progress: bool | None
 
     Chunks hold ``chunk_length(N, chunk_size)`` cases and the last one is padded by repeating case 0,
     so every call has the same shape and ``fn`` is traced once. Memory stays bounded by ``chunk_size``
-    cases. Returns the output pytree with NumPy leaves of leading dimension N.
-    Lanes do not interact: a failing case reports its own status and leaves the others unchanged
-    (so the padding does not change any case's result, and a cluster run, ``jaxdrum._execution.cluster``,
-    that evaluates the same chunks elsewhere is bit-identical).
+    cases. Lanes do not interact: a failing case reports its own status and leaves the others
+    unchanged (so the padding does not change any case's result, and a cluster run,
+    ``jaxdrum._execution.cluster``, that evaluates the same chunks elsewhere is bit-identical).
+
+    Args:
+        fn: a function of ``Inputs`` of (chunk,) arrays returning a pytree of (chunk, ...) arrays.
+        inputs: ``Inputs`` of (N,) float64 arrays (SI units).
+        chunk_size: cases per call.
+        progress: show a progress bar (default: for more than 4 chunks).
+
+    Returns:
+        The output pytree with NumPy leaves of leading dimension N, in case order.
     """
     arrays, n = input_arrays(inputs)
     chunk = chunk_length(n, chunk_size)

@@ -74,6 +74,7 @@ def export_program(program: Program, chunk: int) -> tuple[str, bytes] | None:
 
 
 def identity(x):
+    """``x``: the task that holds an exported program on the cluster, for the chunks to fetch."""
     return x
 
 

@@ -117,7 +117,11 @@ def sweep_dataset(results):
 
 
 def write_netcdf(results, path: str | os.PathLike) -> Path:
-    """Write ``sweep_dataset(results)`` to ``path`` as netCDF3 (xarray's SciPy engine). Returns the path."""
+    """Write ``sweep_dataset(results)`` to ``path`` as netCDF3 (xarray's SciPy engine).
+
+    Returns:
+        ``path``.
+    """
     path = Path(path)
     sweep_dataset(results).to_netcdf(path, engine="scipy")
     return path

@@ -38,7 +38,7 @@ class _Raw(str):
 class _FloatText:
     """The text of each float column, made once and shared by results.json and results.csv: the
     shortest repr that round-trips (what ``json.dumps`` and ``repr`` write; formatting the floats
-    is most of the writing: measured, 10^5 cases, 2.3 x 10^6 floats, about 1 us each)."""
+    is most of the writing)."""
 
     def __init__(self):
         self._memo: dict[int, tuple[np.ndarray, list[str]]] = {}
@@ -73,8 +73,8 @@ def _jsonable(a: np.ndarray, single: bool, floats: _FloatText | None = None):
 def _json_text(value, indent: str = "") -> str:
     """JSON with every table on its own indented lines and every list on one line: the layout
     of ``json.dumps(indent=2)`` for tables, while the lists of a sweep go through the C encoder
-    (measured, 10^5 cases: 5.5 s with ``indent=2``, whose encoder is pure Python) or are already
-    rendered (``_Raw``)."""
+    (``indent=2``'s encoder is pure Python, and slow for 10^5 cases) or are already rendered
+    (``_Raw``)."""
     if isinstance(value, _Raw):
         return str(value)
     if isinstance(value, dict) and value:
@@ -227,8 +227,20 @@ def save_figures(figures: dict, directory: Path, dpi: int = 120) -> None:
 
 
 def write_results(results: Results, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
-    """Write results.json, results.csv, results.nc (sweeps only), the scene's case table
-    (``cases.csv``, if it has one) and (optionally) PNG figures into ``out_dir``."""
+    """Write a run into ``out_dir``, all or nothing.
+
+    Args:
+        results: the run.
+        out_dir: the output directory (replaced whole; ``check_replaceable`` says which may be).
+        figures: also write the PNG figures.
+
+    Returns:
+        The paths written: results.json, results.csv, results.nc (sweeps only), the scene's case
+        table (``cases.csv``, if it has one) and the figures.
+
+    Raises:
+        InputError: ``out_dir`` exists and is not a directory jaxdrum wrote (nor empty).
+    """
     with atomic_output_dir(out_dir) as tmp:
         floats = _FloatText()
         with open(tmp / "results.json", "w") as fh:

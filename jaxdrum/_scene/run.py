@@ -108,13 +108,22 @@ def simulator_args(scene: Scene) -> tuple:
 
 
 def run_scene(scene: Scene | str | None = None, progress: bool | None = None, cluster=None) -> Results:
-    """Evaluate every case of a scene (a ``Scene``, a TOML path, or None for Table I).
+    """Evaluate every case of a scene.
 
     The features of a lane whose solve did not succeed are NaN (``withhold_unsolved``) unless
     the scene keeps them (``Scene.keep_unsolved``); its status says why.
 
-    ``cluster``: a connected ``jaxdrum._execution.cluster.Cluster`` to run the chunks on; None runs them
-    in-process, or on the cluster of the scene's ``[compute]`` table if it names one.
+    Args:
+        scene: a ``Scene``, a scene file's path, or None for Table I.
+        progress: show a progress bar (default: for more than 4 chunks).
+        cluster: a connected ``jaxdrum._execution.cluster.Cluster`` to run the chunks on; None runs
+            them in-process, or on the cluster of the scene's ``[compute]`` table if it names one.
+
+    Returns:
+        The ``Results``: every output per case, in case order (SI units).
+
+    Raises:
+        InputError: a scene file that cannot be read or holds a bad value (one line).
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
