@@ -17,8 +17,8 @@ import pytest
 
 from jaxdrum._azimuthal import AZIMUTHAL_MODELS
 from jaxdrum._errors import InputError
-from jaxdrum._scene.run import KEPT_FOR_UNSOLVED
 from jaxdrum._scene.keys import SWEEPABLE
+from jaxdrum._scene.run import KEPT_FOR_UNSOLVED
 from jaxdrum._scene.scene import load_scene, parse_scene, resolved_scene
 from jaxdrum.cli import main
 
