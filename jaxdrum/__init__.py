@@ -54,6 +54,7 @@ from ._inputs import (
 )
 from ._outputs import open_results, results_dict, stream_scene, sweep_dataset, write_netcdf, write_results
 from ._particles import FreeSurface, ParticleData, extract_free_surface, read_particle_data, write_free_surface
+from ._particles.layer import extract_flowing_layer
 from ._scene import ACCURACY, Results, Scene, load_scene, parse_scene, resolved_scene, run_scene
 from ._sensitivity import (
     SobolOptions,
@@ -99,6 +100,7 @@ __all__ = [
     "FlowingLayer",
     "Taberlet",
     "layer_profile",
+    "extract_flowing_layer",
     "EndWall",
     "Models",
     "Parabola",
