@@ -432,3 +432,25 @@ def test_readme_dem_table_matches_the_notebook():
             assert abs(float(text) - value) <= _decimals(text) + 1e-12, (label, text, value)
         p_text = nums[5][0]  # p to 2 significant digits, or "1"
         assert abs(float(p_text) - p) <= max(_decimals(p_text), 0.05 * p), (label, p_text, p)
+
+
+def test_flowing_layer_notebook_dem_layer_thickness():
+    """flowing_layer.ipynb (issue 19): the DEM's flowing-layer thickness at the middle of the fill 0.35,
+    60 % of critical cross-section, recomputed by ``jaxdrum.extract_flowing_layer`` from the committed
+    dump and the extracted surface's measured (not continued) points; printed to 2 decimals (in d)."""
+    if not (NOTEBOOKS / "flowing_layer.ipynb").exists():
+        pytest.skip("flowing_layer.ipynb not committed")
+    text = _printed("flowing_layer", "CPU time of this notebook")
+    printed = _find(text, rf"layer fill35_crit60 \(separate fit\): h at mid DEM {NUM} d")[0]
+    case = NOTEBOOKS.parent / "fitting" / "data" / "dem" / "cascading" / "fill35_crit60"
+    rows = [ln for ln in (case / "azimuthal_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")]
+    cols = rows[0].split(",")
+    table = np.array([[float(c) for c in r.split(",")] for r in rows[1:]])
+    keep = table[:, cols.index("continued")] == 0
+    scene = jaxdrum.load_scene(case / "scene.toml")
+    p = jaxdrum.extract_flowing_layer(
+        case / "dump.drum.gz", scene, (table[keep, cols.index("x")], table[keep, cols.index("y")])
+    )
+    d = float(scene.values["material.particle_diameter"])
+    value = p.h[int(np.nanargmin(np.abs(p.xi)))] / d
+    assert abs(printed - value) <= 0.005 + 1e-9, (printed, value)

@@ -1,0 +1,312 @@
+"""Builds notebooks/flowing_layer.ipynb (the flowing_layer model and Zik against the cascading DEM
+drums, issue 19) and executes it in place.
+
+Run: python notebooks/build_flowing_layer.py
+"""
+
+from pathlib import Path
+
+import nbformat as nbf
+from nbclient import NotebookClient
+
+md, code = nbf.v4.new_markdown_cell, nbf.v4.new_code_cell
+cells = [
+    md("""# A flowing-layer surface for cascading drums: `flowing_layer` and Zik against DEM at several speeds
+
+The data are **DEM output** (LAMMPS simulations made by `jaxdrum dem`), **not measurements**:
+one drum (R = 6 cm = 20 d, L = 2 cm = 6.7 d, 3 mm spheres of 2500 kg/m^3, soft Hertz-Mindlin
+contacts, particle friction 0.4, shell 0.6, end walls 0.4), target fill 0.35 at 10, 30, 45, 60 and
+75 % of critical speed, and one longer drum (L = 4.5 cm = 15 d) at 30 %. The dumps carry the
+particles' velocities (`id x y z radius vx vy vz`), 6 frames per revolution over 3 revolutions
+after 1 of settling.
+
+**How the data were made** (committed under `fitting/data/dem/cascading/`): each scene file
+`fitting/data/dem/cascading/<case>.toml` was run with `jaxdrum dem <case>.toml --out <case>`
+(`OMP_NUM_THREADS=1`, one MPI rank), which counts the particles by pre-runs until the fill meets
+the target, writes `in.drum` (the LAMMPS input), `log.lammps`, `dump.drum.gz`, `provenance.json`
+(versions, particle count, measured bed solids fraction and fill) and `scene.toml` (the drum at the
+DEM bed's measured solids fraction and fill), and runs `jaxdrum surface` on the dump:
+`azimuthal_profile.csv`, `axial_profile.csv`, `surface.json`. The runs reached a fill of about
+0.47, above the 0.35 target (the pre-runs count particles at the scene's phi = 0.6; the beds pack
+at about 0.51): each fit uses the case's **measured** fill and bed solids fraction, as
+`dem_validation.ipynb` does.
+
+Each cross-section point's sigma is the extraction's total uncertainty (frames' spread, level band,
+grid, inflated by sqrt(n / n_eff)); the points continued to the shell are not data and are left
+out of every fit. The models:
+* **Zik** (eta, mu): the paper's local flux law with Table I's flowing layer (h0 = 1.3 d,
+  theta0 = 40 deg in Eq. [4]).
+* **flowing_layer** (chi, mu_w, mu0): depth-averaged mass and momentum of the flowing layer with
+  Coulomb friction on the end walls (mu_w, `[model.flowing_layer] end_wall_friction`), a linearised
+  mu(I) rheology (chi, `rheology_coefficient`) and the basal friction mu0 (`[material] friction`);
+  docs/models.md and `jaxdrum/_azimuthal/_layer.py` give the equations. It predicts the layer
+  thickness h(x) and depth-averaged velocity u(x) (`jaxdrum.layer_profile`), which the DEM
+  measures independently (`jaxdrum.extract_flowing_layer`: h is the depth, normal to the surface,
+  where the velocity along the surface changes sign)."""),
+    code("""import json, math, time, tomllib
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy import stats
+
+import jax
+import jaxdrum
+import fitting
+
+jaxdrum.enable_compilation_cache()
+# the layer profile, compiled once for every call (the inputs' leaves are all float64 arrays)
+_lp = jax.jit(lambda x, n: {k: v for k, v in jaxdrum.layer_profile(x, model=jaxdrum.FlowingLayer(), n_points=n).items()
+                            if k != "surface"}, static_argnums=1)
+def layer_profile(x, n=201):
+    return {k: np.asarray(v) for k, v in _lp(x.as_arrays(), n).items()}
+T_START = time.process_time()
+DEM = Path("..") / "fitting" / "data" / "dem" / "cascading"
+PLANNED = ["fill35_crit10", "fill35_crit30", "fill35_crit45", "fill35_crit60", "fill35_crit75", "fill35_crit30_L15"]
+AVAILABLE = [n for n in PLANNED if (DEM / n / "dump.drum.gz").exists()]
+print("cases available:", ", ".join(AVAILABLE))
+print("cases not (yet) run when this notebook was executed:", ", ".join(n for n in PLANNED if n not in AVAILABLE) or "none")
+case = {}
+for name in AVAILABLE:
+    scene = tomllib.loads((DEM / name / "scene.toml").read_text())
+    prov = json.loads((DEM / name / "provenance.json").read_text())
+    surf = json.loads((DEM / name / "surface.json").read_text())
+    case[name] = dict(scene=scene, prov=prov, surf=surf)
+SPEEDS = [n for n in AVAILABLE if case[n]["scene"]["drum"]["length"] == 0.02]
+LONG = [n for n in AVAILABLE if n not in SPEEDS]
+d = case[AVAILABLE[0]]["scene"]["material"]["particle_diameter"]
+print(f"LAMMPS {case[AVAILABLE[0]]['prov']['lammps_version']}; d = {d * 1e3:.1f} mm")
+print(f"{'case':18s} {'L/d':>5s} {'particles':>9s} {'frames':>6s} {'fill':>6s} {'phi (bed)':>9s} {'angle (deg)':>11s}")
+for name, c in case.items():
+    p, s = c["prov"], c["surf"]
+    print(f"{name:18s} {c['scene']['drum']['length'] / d:5.1f} {p['particles']:9d} {p['frames']:6d} {s['fill']['value']:6.3f} "
+          f"{p['bed_solids_fraction']['value']:9.3f} {s['repose_angle']['value']:11.1f}")"""),
+    md("""## 1. Each speed alone: `flowing_layer` (chi, mu_w, mu0) and Zik (eta, mu)
+
+One calibration per case and model (the fitting package's public API, as `jaxdrum fit` runs it).
+Starting values near the optimum found by a first run (mu_w 1, chi 2.5, mu0 0.05; Zik eta 0.02 Pa s,
+mu 0.3) and at most 60 L-BFGS iterations before the Levenberg-Marquardt polish keep the notebook's
+CPU time down on a shared 2-core machine. The fit output scales each standard error by sqrt(chi^2 / dof) where that exceeds 1 and reports a
+parameter at a bound as not identifiable. The residual is the signed distance of each DEM point
+from the model curve (positive: DEM above the model); "thirds" are the mean residual over the toe,
+middle and shoulder thirds of the measured points."""),
+    code("""START = {"flowing_layer": {"end_wall_friction": 1.0, "rheology_coefficient": 2.5, "friction": 0.05},
+         "zik": {"granular_viscosity": 0.02, "friction": 0.3}}
+PARAMS = {"flowing_layer": ["rheology_coefficient", "end_wall_friction", "friction"],
+          "zik": ["granular_viscosity", "friction"]}
+
+def calibration(names, model, length=None):
+    base = case[names[0]]["scene"]
+    st = START[model]
+    data = {"drum": dict(base["drum"]), "material": {**base["material"], "friction": st["friction"]},
+            "fit": {"parameters": PARAMS[model], "max_iterations": 60},
+            "experiment": [
+                {"name": n, "critical_speed_fraction": case[n]["scene"]["operation"]["critical_speed_fraction"],
+                 "fill": case[n]["surf"]["fill"]["value"],
+                 "solids_fraction": case[n]["prov"]["bed_solids_fraction"]["value"],
+                 "azimuthal_profile": f"{n}/azimuthal_profile.csv"} for n in names]}
+    if model == "zik":
+        data["material"]["granular_viscosity"] = st["granular_viscosity"]
+    else:
+        data["model"] = {"azimuthal": model, model: {k: st[k] for k in ("end_wall_friction", "rheology_coefficient")}}
+    return fitting.parse_calibration(data, base_dir=DEM)
+
+SYMBOL = {"rheology_coefficient": "chi", "end_wall_friction": "mu_w", "friction": "mu0", "granular_viscosity": "eta"}
+
+def thirds(r):
+    k = r.size // 3
+    return [float(np.mean(p)) for p in (r[:k], r[k:2 * k], r[2 * k:])]
+
+def report(f, label):
+    out = f.as_dict()
+    def pm(name, p):
+        s = "not identifiable" if p["stderr"] is None else f"{p['stderr']:.3g}"
+        return f"{SYMBOL.get(name, name)} = {p['value']:.4g} +- {s}"
+    print(f"{label}: " + ", ".join(pm(k, p) for k, p in out["parameters"].items())
+          + f"; chi2/dof = {out['chi2'] / out['dof']:.3g} (p = {out['chi2_p_value']:.3g}), errors scaled by {out['stderr_scale']:.3g}")
+    for i, e in enumerate(out["experiments"]):
+        rms = e["rms_residual_by_profile"]["azimuthal"]["particle_diameters"]
+        t = thirds(np.asarray(f.azimuthal_residuals[i]) / d)
+        print(f"    {e['name']:16s} RMS residual {rms:.3f} d; mean residual toe / middle / shoulder "
+              + " / ".join(f"{v:+.2f}" for v in t) + " d")
+    for w in out["warnings"]:
+        print("    warning:", w)
+    return out
+
+fits = {"flowing_layer": {}, "zik": {}}
+t0 = time.process_time()
+for name in SPEEDS + LONG:
+    for model in ("flowing_layer", "zik"):
+        fits[model][name] = fitting.fit(calibration([name], model))
+        report(fits[model][name], f"{model:13s} {name}")
+print(f"({time.process_time() - t0:.0f} s of CPU for the single-case fits)")"""),
+    code("""cols = len(SPEEDS + LONG)
+fig, axes = plt.subplots(2, cols, figsize=(4.6 * cols, 7.5), gridspec_kw={"height_ratios": [3, 1.3]}, squeeze=False)
+for k, name in enumerate(SPEEDS + LONG):
+    e = fits["zik"][name].calibration.experiments[0]
+    R = float(e.inputs.radius)
+    ax = axes[0, k]
+    t = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(R * np.cos(t) * 100, R * np.sin(t) * 100, color="0.4", lw=1)
+    ax.errorbar(e.azimuthal.x * 100, e.azimuthal.y * 100, yerr=e.azimuthal.sigma * 100, fmt=".", ms=3, color="k", lw=0.5,
+                label="DEM surface (+-1 sigma)")
+    lp = layer_profile(fits["flowing_layer"][name].inputs(0))
+    ax.plot(np.asarray(lp["x"]) * 100, np.asarray(lp["y"]) * 100, color="crimson", lw=1.8, label="flowing_layer fit")
+    fz = fits["zik"][name]
+    xz = fz.inputs(0)
+    s = jaxdrum.solve_surface(float(jaxdrum.Lambda(xz)), float(xz.friction), float(xz.fill))
+    cz = np.asarray(jaxdrum.surface_curve_at(s.inflection_distance, float(jaxdrum.Lambda(xz)), float(xz.friction), int(s.fallback))) * R
+    ax.plot(cz[:, 0] * 100, cz[:, 1] * 100, color="steelblue", lw=1.4, ls="--", label="Zik fit")
+    ax.set_aspect("equal"); ax.set_xlabel("x (cm)"); ax.set_ylabel("y (cm)")
+    ax.set_title(name, fontsize=9)
+    if k == 0:
+        ax.legend(fontsize=7, loc="upper left")
+    ax = axes[1, k]
+    arc = np.concatenate([[0], np.cumsum(np.hypot(np.diff(e.azimuthal.x), np.diff(e.azimuthal.y)))])
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.errorbar(arc * 100, fits["flowing_layer"][name].azimuthal_residuals[0] / d, yerr=e.azimuthal.sigma / d, fmt="o", ms=3,
+                color="crimson", lw=0.5, label="flowing_layer")
+    ax.plot(arc * 100, fz.azimuthal_residuals[0] / d, "s", ms=3, color="steelblue", mfc="none", label="Zik")
+    ax.set_xlabel("arc length from the toe (cm)"); ax.set_ylabel("DEM - model (d)")
+    if k == 0:
+        ax.legend(fontsize=7)
+fig.suptitle("DEM output (LAMMPS), not measurements: fitted surfaces (top) and residuals in grain diameters (bottom)", y=1.0)
+fig.tight_layout()"""),
+    md("""## 2. One parameter set for every speed?
+
+A joint fit forces one (chi, mu_w, mu0) on every speed of the L = 6.7 d drum; the same for one Zik
+(eta, mu). Its chi^2 against the sum of the separate fits' gives the test: with the stated sigmas,
+delta chi^2 is chi^2-distributed with q = (number of speeds - 1) x (parameters) degrees of freedom;
+since the sigmas are not exact (chi^2 / dof far from 1), the F form, which takes the variance from
+the separate fits' residuals, is printed as well (as in dem_validation.ipynb)."""),
+    code("""joint = {}
+t0 = time.process_time()
+for model in ("flowing_layer", "zik"):
+    joint[model] = fitting.fit(calibration(SPEEDS, model))
+    report(joint[model], f"joint {model}")
+    chi2_sep = sum(2 * fits[model][n].loss for n in SPEEDS)
+    dof_sep = sum(fits[model][n].as_dict()["dof"] for n in SPEEDS)
+    q = len(PARAMS[model]) * (len(SPEEDS) - 1)
+    inc = 2 * joint[model].loss - chi2_sep
+    F = (inc / q) / (chi2_sep / dof_sep)
+    print(f"  {model}: chi2 joint {2 * joint[model].loss:.2f} against {chi2_sep:.2f} for the separate fits; increase "
+          f"{inc:.2f} for {q} parameters: p = {stats.chi2.sf(inc, q):.3g} (stated sigmas); F = {F:.3g}, p = {stats.f.sf(F, q, dof_sep):.3g} (variance from the residuals)")
+print(f"({time.process_time() - t0:.0f} s of CPU for the joint fits)")"""),
+    md("""## 3. The layer: predicted h(x) and u(x) against the DEM's
+
+The DEM's layer (`jaxdrum.extract_flowing_layer` on each dump, referred to the extracted surface's
+measured points): h is the depth normal to the surface where the mean velocity along the surface
+changes sign, in stations 2 d wide; its sigma is the frames' standard error and the bin-size
+systematic, inflated for the correlation between stations. The model's h = L c^(2/7) / mu_w is the
+depth where the layer's stress reaches yield; its u = q / h is a depth average, compared with the
+DEM's particle-weighted mean velocity over 0..h (the DEM's top-layer velocity is shown too: for the
+model's own velocity profile the surface velocity is 7/3 of the depth average). Model curves: the
+separate fit of each case (solid) and the joint fit (dashed)."""),
+    code("""layer = {}
+for name in SPEEDS + LONG:
+    az = fits["zik"][name].calibration.experiments[0].azimuthal  # the measured (not continued) points
+    layer[name] = jaxdrum.extract_flowing_layer(DEM / name / "dump.drum.gz", jaxdrum.load_scene(DEM / name / "scene.toml"),
+                                                (np.asarray(az.x), np.asarray(az.y)))
+
+def model_at(fitres, i, x):
+    lp = layer_profile(fitres.inputs(i))
+    xs = np.asarray(lp["x"])
+    return {k: np.interp(x, xs, np.asarray(lp[k])) for k in ("h", "u")}, lp
+
+print(f"{'case':18s} {'fit':8s} {'h DEM mid (d)':>15s} {'h model mid (d)':>15s} {'h model/DEM':>11s} {'RMS dh (d)':>10s} "
+      f"{'chi2_h/n':>8s} {'u DEM mean':>11s} {'u model':>8s} {'u ratio':>7s} {'u_top DEM':>10s}")
+LAYER_ROWS = {}
+for name in SPEEDS + LONG:
+    p = layer[name]
+    ok = np.isfinite(p.h) & np.isfinite(p.u_mean)
+    k_mid = int(np.nanargmin(np.abs(p.xi)))
+    for label, fr, i in (("separate", fits["flowing_layer"][name], 0),) + ((("joint", joint["flowing_layer"], SPEEDS.index(name)),) if name in SPEEDS else ()):
+        m, _ = model_at(fr, i, p.x)
+        dh = (p.h - m["h"])[ok]
+        row = dict(h_dem=p.h[k_mid] / d, h_model=m["h"][k_mid] / d, ratio=float(np.mean(m["h"][ok]) / np.mean(p.h[ok])),
+                   rms=float(np.sqrt(np.mean(dh**2)) / d), chi2n=float(np.mean((dh / p.sigma_h[ok]) ** 2)),
+                   u_dem=float(np.mean(p.u_mean[ok])), u_model=float(np.mean(m["u"][ok])), u_top=float(np.mean(p.u_surface[ok])))
+        LAYER_ROWS[(name, label)] = row
+        print(f"{name:18s} {label:8s} {row['h_dem']:9.2f} +- {p.sigma_h[k_mid] / d:.2f} {row['h_model']:15.2f} {row['ratio']:11.2f} "
+              f"{row['rms']:10.2f} {row['chi2n']:8.1f} {row['u_dem']:9.3f} m/s {row['u_model']:6.3f} {row['u_model'] / row['u_dem']:7.2f} {row['u_top']:8.3f} m/s")
+print("(mid: the station nearest the chord's midpoint; ratios and velocities: means over the stations)")"""),
+    code("""cols = len(SPEEDS + LONG)
+fig, axes = plt.subplots(3, cols, figsize=(4.6 * cols, 9.5), gridspec_kw={"height_ratios": [2.2, 1, 2.2]}, squeeze=False, sharex="col")
+for k, name in enumerate(SPEEDS + LONG):
+    p = layer[name]
+    m, lp = model_at(fits["flowing_layer"][name], 0, p.x)
+    ax = axes[0, k]
+    ax.errorbar(p.x * 100, p.h / d, yerr=p.sigma_h / d, fmt="o", ms=3, color="k", lw=0.6, label="DEM h (+-1 sigma)")
+    ax.plot(np.asarray(lp["x"]) * 100, np.asarray(lp["h"]) / d, color="crimson", label="flowing_layer, this case's fit")
+    if name in SPEEDS:
+        _, lj = model_at(joint["flowing_layer"], SPEEDS.index(name), p.x)
+        ax.plot(np.asarray(lj["x"]) * 100, np.asarray(lj["h"]) / d, color="crimson", ls="--", label="flowing_layer, joint fit")
+    ax.set_ylabel("layer thickness h (d)"); ax.set_title(name, fontsize=9)
+    if k == 0:
+        ax.legend(fontsize=7)
+    ax = axes[1, k]
+    ax.axhline(0, color="0.5", lw=0.8)
+    ax.errorbar(p.x * 100, (p.h - m["h"]) / d, yerr=p.sigma_h / d, fmt="o", ms=3, color="k", lw=0.6)
+    ax.set_ylabel("h DEM - model (d)")
+    ax = axes[2, k]
+    ax.errorbar(p.x * 100, p.u_mean, yerr=p.sigma_u_mean, fmt="o", ms=3, color="k", lw=0.6, label="DEM depth average over 0..h")
+    ax.errorbar(p.x * 100, p.u_surface, yerr=p.sigma_u_surface, fmt="^", ms=3, color="0.5", lw=0.6, label="DEM top layer")
+    ax.plot(np.asarray(lp["x"]) * 100, np.asarray(lp["u"]), color="crimson", label="model u = q/h")
+    ax.plot(np.asarray(lp["x"]) * 100, 7 / 3 * np.asarray(lp["u"]), color="crimson", ls=":", label="model surface, 7/3 u")
+    ax.set_xlabel("x (cm)"); ax.set_ylabel("velocity along the surface, downslope (m/s)")
+    if k == 0:
+        ax.legend(fontsize=7)
+fig.suptitle("DEM output, not measurements: the flowing layer's thickness and velocity against the fitted model", y=1.0)
+fig.tight_layout()"""),
+    md("""## 4. The longer drum: the end-wall term predicted, not fitted
+
+The L = 15 d case at 30 % of critical, predicted by the model with the parameters of the L = 6.7 d
+fit at the same speed (only L changes, and the case's own measured fill and solids fraction);
+the same prediction with L left at 6.7 d shows how much of the change the end-wall term carries."""),
+    code("""PRED = {}
+if not LONG:
+    print("the L = 15 d case was not run when this notebook was executed: the end-wall term is fitted here, not tested")
+for name in LONG:
+    src = "fill35_crit30" if "fill35_crit30" in fits["flowing_layer"] else SPEEDS[0]
+    base = fits["flowing_layer"][src].inputs(0)
+    e = fits["flowing_layer"][name].calibration.experiments[0]
+    pts = np.c_[e.azimuthal.x, e.azimuthal.y]
+    for label, length in (("L of the case", float(e.inputs.length)), ("L = 6.7 d (no end-wall change)", float(base.length))):
+        x = base.replace(length=length, fill=float(e.inputs.fill), solids_fraction=float(e.inputs.solids_fraction))
+        lp = layer_profile(x)
+        r = np.asarray(jaxdrum.curve_distance(pts, np.c_[np.asarray(lp["x"]), np.asarray(lp["y"])]))  # + : DEM above
+        chi2 = float(np.sum((r / e.azimuthal.sigma) ** 2))
+        PRED[(name, label)] = dict(rms=float(np.sqrt(np.mean(r**2)) / d), chi2n=chi2 / r.size, thirds=thirds(r / d))
+        print(f"{name} predicted from {src}'s fit, {label}: RMS residual {PRED[(name, label)]['rms']:.3f} d, "
+              f"chi2/n = {chi2 / r.size:.3g}, toe / middle / shoulder " + " / ".join(f"{v:+.2f}" for v in thirds(r / d)) + " d")
+    print(f"{name} fitted on its own: mu_w = {fits['flowing_layer'][name]['end_wall_friction']:.3g} against {fits['flowing_layer'][src]['end_wall_friction']:.3g} at L = 6.7 d")"""),
+    md("""## What the numbers say
+
+The cell below restates the numbers of the cells above in one place (computed, not copied)."""),
+    code("""print("Per case (separate fits): RMS residual (d), chi2/dof, mean residual toe / middle / shoulder (d)")
+for name in SPEEDS + LONG:
+    for model in ("flowing_layer", "zik"):
+        f = fits[model][name]; o = f.as_dict()
+        t = thirds(np.asarray(f.azimuthal_residuals[0]) / d)
+        pars = ", ".join(f"{SYMBOL[k]} = {p['value']:.3g} +- {'n/i' if p['stderr'] is None else format(p['stderr'], '.2g')}"
+                         for k, p in o["parameters"].items())
+        print(f"  {name:18s} {model:13s} RMS {o['experiments'][0]['rms_residual_by_profile']['azimuthal']['particle_diameters']:.3f} d, "
+              f"chi2/dof {o['chi2'] / o['dof']:.3g}, thirds " + " / ".join(f"{v:+.2f}" for v in t) + f"; {pars}")
+for model in ("flowing_layer", "zik"):
+    o = joint[model].as_dict()
+    print(f"  joint {model}: " + ", ".join(f"{SYMBOL[k]} = {p['value']:.3g} +- {'n/i' if p['stderr'] is None else format(p['stderr'], '.2g')}"
+                                         for k, p in o["parameters"].items()) + f", chi2/dof {o['chi2'] / o['dof']:.3g}")
+for (name, label), row in LAYER_ROWS.items():
+    print(f"  layer {name} ({label} fit): h at mid DEM {row['h_dem']:.2f} d, model {row['h_model']:.2f} d; mean h model/DEM {row['ratio']:.2f}; "
+          f"u model/DEM {row['u_model'] / row['u_dem']:.2f}")
+print("n/i: not identifiable (at a bound)")
+print(f"CPU time of this notebook: {time.process_time() - T_START:.0f} s")"""),
+]
+
+nb = nbf.v4.new_notebook()
+nb["cells"] = cells
+nb["metadata"]["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+here = Path(__file__).resolve().parent
+NotebookClient(nb, timeout=3000, kernel_name="python3", resources={"metadata": {"path": str(here)}}).execute()
+nbf.write(nb, here / "flowing_layer.ipynb")
+print("wrote", here / "flowing_layer.ipynb")
