@@ -301,6 +301,43 @@ for (name, label), row in LAYER_ROWS.items():
           f"u model/DEM {row['u_model'] / row['u_dem']:.2f}")
 print("n/i: not identifiable (at a bound)")
 print(f"CPU time of this notebook: {time.process_time() - T_START:.0f} s")"""),
+    md("""## Verdict, in plain words (DEM output, not measurements)
+
+Cases used: fill 0.35 at 30, 60 and 75 % of critical (L = 6.7 d). The 10 % and 45 % runs and the
+L = 15 d run had not finished when this notebook was executed (45 % and L = 15 d are committed
+since, not used here). Note that the 60 % run reached a fill of 0.467, the others 0.35: the
+"speeds" also differ in fill. In the printed Zik lines, "mu0" is Zik's friction mu.
+
+* **The cross-section: `flowing_layer` fits better than Zik at every speed, but to a quarter of a
+  grain only at 30 %.** RMS residual 0.316 / 0.691 / 0.769 d at 30 / 60 / 75 % against Zik's
+  0.530 / 2.177 / 1.163 d; chi^2/dof 0.642 / 0.109 / 0.795 (not rejected) against Zik's 1.64
+  (p = 0.0099) / 1.36 / 4.93 (p = 4e-21). Residual pattern by thirds (toe / middle / shoulder):
+  none at 30 % (+0.05 / -0.08 / +0.07 d), the toe at 60 % (+0.89 / -0.13 / +0.34 d: the DEM lies
+  above the model at the toe; only the lower 60 % of that surface is measured, the shoulder is
+  continued), the middle at 75 % (+0.01 / +0.52 / +0.18 d).
+* **What the data identify.** chi = 2.68 +- 0.46 / 2.52 +- 0.53 / 2.83 +- 0.27 and mu_w = 0.585 +- 0.044
+  / 1.03 +- 0.14 / 0.688 +- 0.052 (errors at the stated sigmas; chi^2/dof < 1, so not scaled). mu0
+  runs to its bound 0 in every fit, as Zik's mu does at 30-75 %: not identifiable. A basal friction
+  of 0 is not physical (the grains' friction is 0.4): the model's slope at the shell is mu0, and the
+  fit uses it to make the DEM's flat foot at the toe.
+* **One parameter set does not serve every speed.** The joint fit, chi = 3.10 +- 0.24,
+  mu_w = 0.580 +- 0.023 (mu0 at 0), raises chi^2 from 52.7 to 96.5 (increase 43.8 for 6 parameters,
+  p = 8e-8; F = 12.6, p = 3e-10): rejected, driven by the 60 % case (RMS 1.14 d in the joint fit),
+  whose fill also differs. Zik does worse: one (eta, mu) raises chi^2 from 269.5 to 393.0 (increase
+  123.4 for 4, p = 1e-25) and is itself rejected (chi^2/dof 4.01).
+* **The layer it predicts is about twice the DEM's.** At the middle of the surface the DEM's layer
+  (depth of zero velocity along the surface) is 6.05 +- 0.25 / 6.73 +- 0.22 / 6.81 +- 0.22 d; the fitted
+  model's is 10.15 / 9.96 / 12.61 d, 1.84 / 1.55 / 2.03 times the DEM's on average over the
+  stations (chi^2_h / n of 210-680: rejected). Its depth-averaged velocity is 0.74 / 1.00 / 1.09 times
+  the DEM's particle-weighted mean over the layer. So the surface fit does not validate the layer's
+  mechanics: the model reaches the DEM's surface with a layer far too thick, which with
+  h = L (tan(theta) - mu0) / mu_w and mu0 = 0 is what the end-wall term alone sets.
+* **The end-wall term is not yet tested**: the L = 15 d case is committed but not used here.
+
+The finding, plainly: adding end-wall friction and the layer's momentum is a real improvement on Zik
+for the shape of these cascading cross-sections (residual RMS down by 1.7-3x, no rejection), but the
+model does so with a zero basal friction, different mu_w at different speeds, and a flowing layer
+twice as thick as the DEM's: it is not yet the physics of this drum."""),
 ]
 
 nb = nbf.v4.new_notebook()
