@@ -31,6 +31,7 @@ nav:
       - Calibration: notebooks/calibration.ipynb
       - DEM validation: notebooks/dem_validation.ipynb
       - Surface models compared: notebooks/models.ipynb
+      - The flowing layer against cascading DEM: notebooks/flowing_layer.ipynb
   - Design: design.md
   - Tests: tests.md
 validation:

@@ -313,13 +313,15 @@ def extract_flowing_layer(
             ``extract_free_surface`` of the same dump.
         clockwise: the drum turned clockwise seen from +z: mirror x -> -x, vx -> -vx.
         central_fraction: the central part of the length whose particles are used.
-        station_width, depth_bin, max_depth: stations along the surface, depth bins, deepest
-            depth looked at (m); default 2 d, d / 2, R / 2.
+        station_width: width of the stations along the surface (m); default 2 d.
+        depth_bin: height of the depth bins normal to the surface (m); default d / 2.
+        max_depth: the deepest depth looked at (m); default R / 2.
 
     Returns a ``FlowingLayerProfile`` (m, m/s). Raises ``InputError`` (one line) for a dump without
     velocities, a bad option, or no particles near the surface.
     """
-    from .extract import FreeSurface, extract_free_surface
+    from .extract import extract_free_surface
+    from .free_surface import FreeSurface
 
     v = scene.values
     R, L, d = float(v["drum.radius"]), float(v["drum.length"]), float(v["material.particle_diameter"])
