@@ -16,7 +16,7 @@ through a flux law F(s) = c, c = (1 - r^2/R^2) / Lambda. The local flux through 
 layer, omega (R^2 - r^2) / 2 per unit length of drum, is what the solid-body rotation of the
 bed beneath feeds into it (Zik et al. 1994; Rajchenbach 1990), so any rheology that gives the
 flux as an increasing function of the surface slope gives such a law. The generic shooting solve
-(``jaxdrum._solve.surface``) needs F'(s) (default: ``jax.grad`` of ``flux``), the inverse ``slope(c)``
+(``jaxdrum._solve``) needs F'(s) (default: ``jax.grad`` of ``flux``), the inverse ``slope(c)``
 at the inflection point, and ``valid``; a user plugs a rheology in by subclassing with
 ``flux``, ``slope`` and ``lumped``.
 """
@@ -33,8 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from .._inputs.params import Inputs
-from .._solve.curve import differentiable_curve
-from .._solve.surface import AzimuthalSurface, SolverSettings, solve_surface
+from .._solve import AzimuthalSurface, SolverSettings, differentiable_curve, solve_surface
 
 
 class AbstractAzimuthalModel(eqx.Module):
@@ -126,7 +125,7 @@ class AbstractFluxLaw(AbstractAzimuthalModel):
         the shoulder then backward to the toe, the start point (2,), the two generalised branch
         lengths (2,) and diffrax's success; with ``n_save = (n_a, n_b)`` the states saved at
         ``n_a`` and ``n_b`` evenly spaced times of the two segments instead. ``scheme`` is the
-        ``jaxdrum._solve.surface._Scheme`` (steps or tolerances) of the tier."""
+        ``jaxdrum._solve.schemes.Scheme`` (steps or tolerances) of the tier."""
         raise NotImplementedError(f"{type(self).__name__} sets own_branches but has no shoot_branches")
 
     def smooth(self, mu, k):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .._solve.surface import AzimuthalSurface, chord_distance
+from .._solve import AzimuthalSurface, chord_distance
 from ._base import AbstractAzimuthalModel
 
 

@@ -111,7 +111,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._solve.surface import LaneIsolatedTerm, integrate
+from .._solve.fields import LaneIsolatedTerm
+from .._solve.schemes import integrate
+from .._solve.shoot import segment_saves, shot_start
 from ._base import AbstractFluxLaw
 
 #: shape factor <u^2> / <u>^2 of the layer's velocity profile (step 3 of the derivation)
@@ -236,16 +238,9 @@ class _LayerLaw(AbstractFluxLaw):
 
     def shoot_branches(self, d, Lam, mu, k, scheme, n_save=None):
         J = self._inertia(k)
-        s0 = self.slope((1.0 - d * d) / Lam, mu, k)
-        c0 = 1.0 / jnp.sqrt(1.0 + s0 * s0)
-        p0 = jnp.stack([-d * s0 * c0, d * c0])
-        y0 = jnp.stack([jnp.stack([p0[0], p0[1], s0, jnp.zeros_like(s0)])] * 2)
-        half = jnp.sqrt(jnp.maximum(1.0 - d * d, 0.0))
+        p0, y0, half = shot_start(self, d, Lam, mu, k)
         sigma_A = jnp.stack([scheme.arc_fraction * half] * 2)
-        save_a = save_b = None
-        if n_save is not None:
-            save_a = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[0]))
-            save_b = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, n_save[1]))
+        save_a, save_b = segment_saves(n_save)
         adaptive = scheme.n_arc is None
         SA, ok_a = integrate(
             _TERM_ARC_ISOLATED if adaptive else _TERM_ARC,
@@ -337,7 +332,7 @@ def layer_profile(inputs, settings=None, model=None, n_points: int = 201):
     """Solve the surface of ``inputs`` (SI) with ``model`` (``FlowingLayer()`` by default, or
     ``Taberlet()``) and return its flowing layer along the surface, toe to shoulder, as
     ``_LayerLaw.profile`` does, plus ``status`` and the solved ``surface`` (metres)."""
-    from .._solve.surface import SolverSettings
+    from .._solve import SolverSettings
     from ._public import azimuthal
 
     settings = SolverSettings() if settings is None else settings

@@ -7,11 +7,10 @@ no model family (and the model family, which the solve serves, imports the solve
 
 import jax.numpy as jnp
 
+from .. import _solve
 from .._inputs.params import Inputs
 from .._inputs.validate import inputs_in_range
-from .._solve import curve as _curve
-from .._solve import surface as _surface
-from .._solve.surface import AzimuthalSurface, SolverSettings
+from .._solve import AzimuthalSurface, SolverSettings
 from .._trace import TRACE_COUNTS
 from ._base import AbstractAzimuthalModel
 from ._zik import Zik
@@ -43,7 +42,7 @@ def solve_surface(
 
     Pure, and composes with jit, vmap, grad, jacfwd and jacrev.
     """
-    return _surface.solve_surface(Lambda, mu, fill, settings, _zik_if_none(model), parameters)
+    return _solve.solve_surface(Lambda, mu, fill, settings, _zik_if_none(model), parameters)
 
 
 def surface_curve_at(
@@ -61,7 +60,7 @@ def surface_curve_at(
     tier that solved it (``AzimuthalSurface.fallback``), ``model``/``parameters`` the flux law and
     its extra parameters (default Zik's). Compiles only that tier's scheme, so a figure of a
     solved case costs one short fixed-step integration."""
-    return _surface.surface_curve_at(d, Lambda, mu, tier, n_points, settings, _zik_if_none(model), parameters)
+    return _solve.surface_curve_at(d, Lambda, mu, tier, n_points, settings, _zik_if_none(model), parameters)
 
 
 def surface_curve(
@@ -73,7 +72,7 @@ def surface_curve(
     output). Lanes the solve passed to a fallback tier are re-integrated with that tier's scheme.
     With a solved surface at hand, ``surface_curve_at`` is much cheaper to compile.
     """
-    return _surface.surface_curve(Lambda, mu, fill, n_points, settings, _zik_if_none(model), parameters)
+    return _solve.surface_curve(Lambda, mu, fill, n_points, settings, _zik_if_none(model), parameters)
 
 
 def differentiable_curve(
@@ -106,7 +105,7 @@ def differentiable_curve(
         (n_points, 2) points (x, y) in units of R, differentiable in d, Lambda, mu and the
         parameters (forward and reverse mode). Pure; composes with jit, vmap, grad.
     """
-    return _curve.differentiable_curve(d, Lambda, mu, tier, n_points, settings, _zik_if_none(model), parameters)
+    return _solve.differentiable_curve(d, Lambda, mu, tier, n_points, settings, _zik_if_none(model), parameters)
 
 
 def azimuthal(

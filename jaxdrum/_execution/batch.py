@@ -1,7 +1,7 @@
 """The host-level batched driver: every local device, and no lockstep penalty.
 
 ``compiled_simulator`` is one pure, vmapped XLA program: under ``vmap`` the lanes of a batch run
-in lockstep, so the fallback tiers of the shooting solve (``jaxdrum._solve.surface``, *Hard lanes*),
+in lockstep, so the fallback tiers of the shooting solve (``jaxdrum._solve.tiers``),
 each a ``lax.while_loop`` that runs while some lane needs it, cost the whole batch as soon as one
 lane needs them, and tracing and compiling them costs every scene, hard lanes or not (measured on
 main before this driver, 256 lanes: primary tier alone 2.9 s trace + 3.1 s compile, 26-29 us per
@@ -23,7 +23,7 @@ that lane needs them), and an easy lane's tier-0 answer is the one the full prog
 it in a batch of the same size (the same code; the tests check it bit for bit), so the results
 are those of ``compiled_simulator``: the driver only changes what runs in lockstep with what. A
 lane's bits depend on the size of the program it runs in (XLA vectorises by it), never on the
-other lanes (``jaxdrum._solve.surface``, lane isolation), so a hard lane re-solved alone agrees with the
+other lanes (``jaxdrum._solve.fields``, lane isolation), so a hard lane re-solved alone agrees with the
 pure program's answer to rounding, and with itself wherever it is re-solved. The full program is
 traced and compiled when a lane first needs it, so a scene with none never builds it.
 
@@ -283,7 +283,7 @@ def batched_simulator(
     combination is built once per process."""
     from .._simulate.registry import Models
     from .._simulate.simulator import EFFECTS
-    from .._solve.surface import SolverSettings
+    from .._solve import SolverSettings
 
     if not batched:
         raise ValueError("batched_simulator: batched = False; the driver is for batches (use compiled_simulator)")

@@ -17,7 +17,7 @@ from .._axial import axial_profile, chou_lee, fit_chou_lee
 from .._azimuthal import AbstractFluxLaw, Zik, surface_curve_at
 from .._inputs.params import Inputs
 from .._inputs.units import INPUT_UNITS, spelled
-from .._solve.surface import SolverSettings
+from .._solve import SolverSettings
 
 
 @functools.cache
@@ -74,7 +74,7 @@ def plot_azimuthal(
     ):
         solved = _solve(inputs, settings, model)
     d = float(np.sign(solved["y_mid"]) * np.hypot(solved["x_mid"], solved["y_mid"]) / R)
-    tier = int(solved["solver_tier"]) if settings.fallback else 0
+    tier = int(solved["solver_tier"]) if settings.fallback is not None else 0
     pts = np.asarray(_points(model, d, inputs, tier, settings)) * R * 100
     phi = np.linspace(0, 2 * np.pi, 400)
     ax.plot(R * 100 * np.cos(phi), R * 100 * np.sin(phi), color="0.3", lw=1.5)

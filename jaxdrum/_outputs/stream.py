@@ -68,7 +68,7 @@ def _block_results(scene, lo: int, hi: int, raw: dict):
     """The ``Results`` of cases ``lo:hi`` (a zip-mode view of the scene: one dimension ``case``)."""
     from .._inputs.params import regime, validity_warnings
     from .._scene.run import Results, flatten, withhold_unsolved
-    from .._solve.surface import STATUS_NAMES
+    from .._solve import STATUS_NAMES
 
     raw = dict(raw)
     codes = np.asarray(raw.pop("status")).astype(int)

@@ -9,7 +9,7 @@ import numpy as np
 from .._execution.batch import batched_simulator
 from .._execution.sweep import run_batched
 from .._inputs.params import regime, validity_warnings
-from .._solve.surface import STATUS_NAMES
+from .._solve import STATUS_NAMES
 from .scene import Scene, load_scene
 
 

@@ -32,7 +32,7 @@ from .._inputs.params import ALIASES, INPUT_FIELDS, Inputs, canonical_input, spe
 from .._inputs.validate import RANGES, SCENE_KEY, Range, check_cases, check_value, number, out_of_range, show
 from .._simulate.registry import PARAMETER_OWNER, Models, key_owner, models_from_names, require_selected
 from .._simulate.simulator import EFFECTS, normalise_effects
-from .._solve.surface import SOLVERS, SolverSettings
+from .._solve import FLAT_FIELDS, SOLVERS, SolverSettings, solver_named
 
 _DEFAULTS = Inputs()
 
@@ -75,7 +75,7 @@ SIMULATE_KEYS = (
 )
 #: keys of ``[simulate.settings]``: every field of ``SolverSettings`` (results.json writes them all,
 #: so that a run's resolved scene reruns with exactly its settings)
-SETTINGS_KEYS = tuple(f.name for f in dataclasses.fields(SolverSettings))
+SETTINGS_KEYS = FLAT_FIELDS
 SWEEPABLE = tuple(f"{t}.{k}" for t, keys in INPUT_KEYS.items() for k in keys)
 DEFAULT_CRITICAL_FRACTION = 0.6
 SPEED_KEYS = ("operation.speed", "operation.critical_speed_fraction")
@@ -317,7 +317,7 @@ def _parse_simulate(table: Mapping) -> dict:
     )
     changes: dict[str, Any] = {}
     if "solver" in table:
-        changes["solver"] = _choice("simulate.solver", table["solver"], tuple(SOLVERS))
+        changes["solver"] = solver_named(_choice("simulate.solver", table["solver"], tuple(SOLVERS)))
     if "n_steps" in table:
         n = table["n_steps"]
         changes["n_steps"] = None if n == "adaptive" else _integer("simulate.n_steps", n, 2, 100000, ' or "adaptive"')
@@ -364,9 +364,9 @@ def _parse_settings(table, base: SolverSettings) -> SolverSettings:
         label = f"simulate.settings.{key}"
         if key not in SETTINGS_KEYS:
             raise _unknown_key("simulate.settings", key, SETTINGS_KEYS)
-        default = getattr(SolverSettings(), key)
+        default = SolverSettings().flat()[key]
         if key in ("solver", "fallback_solver"):
-            changes[key] = _choice(label, value, tuple(SOLVERS))
+            changes[key] = solver_named(_choice(label, value, tuple(SOLVERS)), key)
         elif key == "n_steps":
             changes[key] = None if value == "adaptive" else _integer(label, value, 2, 100000, ' or "adaptive"')
         elif isinstance(default, bool):
@@ -788,7 +788,7 @@ def resolved_scene(scene: Scene) -> dict:
     if preset:
         out["simulate"]["accuracy"] = preset[0]
     # every solver setting (the preset's and any changed), so that the scene reruns exactly
-    fields = {k: getattr(s, k) for k in SETTINGS_KEYS}
+    fields = s.flat()
     fields["n_steps"] = "adaptive" if s.n_steps is None else s.n_steps
     out["simulate"].update(solver=s.solver, n_steps=fields["n_steps"], settings=fields)
     if "chou_lee" in scene.effects:  # (the only effect that uses it)

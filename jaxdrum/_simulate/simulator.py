@@ -13,7 +13,7 @@ from .._axial import fit_chou_lee
 from .._azimuthal import azimuthal
 from .._errors import did_you_mean
 from .._inputs.params import Inputs, canonical_input, froude
-from .._solve.surface import STATUS_OK, SolverSettings
+from .._solve import STATUS_OK, SolverSettings
 from .._trace import TRACE_COUNTS
 from .registry import Models
 

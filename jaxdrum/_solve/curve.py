@@ -1,6 +1,6 @@
 """A differentiable sampled free surface, and the signed distance of points to it.
 
-``surface_curve`` (in ``_surface``) samples the cross-sectional surface for figures and stops the
+``surface_curve`` (in ``sample``) samples the cross-sectional surface for figures and stops the
 gradient of the inflection distance ``d``. Fitting a measured cross-section needs the curve as a
 differentiable function of the model's parameters: here ``differentiable_curve(d, Lambda, mu,
 tier)`` samples the curve shot from ``d`` (the inflection distance of a surface solved by
@@ -13,7 +13,7 @@ d(points)/d(Lambda, mu, fill) = J_d dd/dp + J_p.
 
 Under ``vmap`` the tier differs per lane; tier 0 is sampled for every lane and tiers 1 and 2
 (three times the steps; adaptive implicit) only inside loops that run when some lane needs them
-(``_surface.gated``), so a batch without hard lanes never pays for them.
+(``tiers.gated``), so a batch without hard lanes never pays for them.
 
 ``curve_distance(points, curve)`` is the signed distance of points from the polyline through the
 curve's samples: the distance to the nearest segment, positive on the left of the direction of
@@ -31,11 +31,14 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from .surface import SolverSettings, gated, primary, sampled, tier_schemes
+from .sample import sampled
+from .schemes import primary, tier_schemes
+from .settings import SolverSettings
+from .tiers import gated
 
 
 def _schemes(settings: SolverSettings, law):
-    return tier_schemes(settings, law) if settings.fallback else [primary(settings, law)]
+    return tier_schemes(settings, law) if settings.fallback is not None else [primary(settings, law)]
 
 
 def _by_tier(fn, tier, settings: SolverSettings, law, args):

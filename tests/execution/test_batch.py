@@ -162,7 +162,7 @@ jaxdrum.enable_compilation_cache(sys.argv[1])
 from jaxdrum._execution import batch as _batch
 from jaxdrum._execution import exported as _exported
 from jaxdrum._trace import TRACE_COUNTS as _TRACE_COUNTS
-from jaxdrum._solve.surface import SolverSettings
+from jaxdrum._solve.settings import SolverSettings
 x = dict(np.load(sys.argv[2]))
 settings = SolverSettings(**json.loads(sys.argv[3]))
 out = jaxdrum.batched_simulator(("azimuthal",), (), settings, 101, True, None, 2)(jaxdrum.Inputs(**x))

@@ -650,16 +650,18 @@ def test_objective_flags_an_experiment_without_derivatives(example, monkeypatch)
     """An experiment whose solve converges but whose Jacobian is not finite (injected: NaN) is not
     ok for the fit (status derivative_non_finite, so the evaluation is rejected and a failing start
     is reported), instead of contributing a silent zero gradient."""
-    from jaxdrum._solve import surface as S
+    from jaxdrum._solve import adjoint
 
-    real = S._jacobian
-    monkeypatch.setattr(S, "_jacobian", lambda d, p, settings, tier, law: real(d, p, settings, tier, law) * jnp.nan)
-    S._solver_for.cache_clear()
+    real = adjoint._jacobian
+    monkeypatch.setattr(
+        adjoint, "_jacobian", lambda d, p, settings, tier, law: real(d, p, settings, tier, law) * jnp.nan
+    )
+    adjoint.solver_for.cache_clear()
     try:
         st = jaxdrum.SolverSettings(fallback=False)  # the primary tier only: a short compile
         evaluate = fitting.compiled_objective.__wrapped__(example.parameters, st)
         data = jax.tree_util.tree_map(np.asarray, fitting.pack(example))
         out = jax.device_get(evaluate(np.array([np.log(0.006), 0.2]), data))
     finally:
-        S._solver_for.cache_clear()
+        adjoint.solver_for.cache_clear()
     assert {jaxdrum.STATUS_NAMES[int(s)] for s in out["status"]} == {"derivative_non_finite"}

@@ -34,7 +34,8 @@ from reference import layer_groups, reference_layer_surface
 
 from jaxdrum import INPUT_FIELDS, FlowingLayer, Inputs, SolverSettings, Taberlet
 from jaxdrum._inputs.validate import inputs_in_range
-from jaxdrum._solve.surface import primary, solve_surface
+from jaxdrum._solve.core import solve_surface
+from jaxdrum._solve.schemes import primary
 from jaxdrum.cli import main
 
 G = 9.81

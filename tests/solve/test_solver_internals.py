@@ -1,4 +1,4 @@
-"""Internals of the shooting solve (jaxdrum/_solve/surface.py): the two-stage root find, the error
+"""Internals of the shooting solve (jaxdrum/_solve/): the two-stage root find, the error
 estimate, the fallback tiers and their gating, lane isolation under vmap, the implicit-function
 derivatives, and the sampled curve.
 
@@ -16,7 +16,8 @@ from reference import reference_surface
 
 import jaxdrum
 from jaxdrum import SolverSettings, solve_surface
-from jaxdrum._solve import surface as S
+from jaxdrum._solve import adjoint, root, schemes, shoot
+from jaxdrum._solve.status import STATUS_INVALID_INPUT, STATUS_NAMES, STATUS_OK
 
 ZIK = jaxdrum.Zik()
 
@@ -52,7 +53,7 @@ def reference():
 
 def test_all_valid_lanes_ok_and_accurate(result, reference):
     status = np.asarray(result.status)
-    assert (status[:N_VALID] == S.STATUS_OK).all(), status
+    assert (status[:N_VALID] == STATUS_OK).all(), status
     for i, ref in enumerate(reference):
         for k in POINTS:
             assert abs(float(getattr(result, k)[i]) - ref[k]) < 1e-8, (CASES[i], k)
@@ -82,8 +83,12 @@ def test_fill_residual_reevaluated(result):
     """The fill is re-evaluated at the returned d with the scheme the lane was solved with."""
     for i in range(N_VALID):
         tier = int(result.fallback[i])
-        scheme = [S.primary(DEFAULT, ZIK), S._fixed(DEFAULT, S._refined(DEFAULT), ZIK), S._fallback(DEFAULT, ZIK)][tier]
-        G, ok = S._features(
+        scheme = [
+            schemes.primary(DEFAULT, ZIK),
+            schemes.fixed(DEFAULT, schemes.refined_steps(DEFAULT), ZIK),
+            schemes.fallback_scheme(DEFAULT, ZIK),
+        ][tier]
+        G, ok = shoot.features(
             jnp.asarray(result.inflection_distance[i]),
             jnp.asarray(CASES[i][0]),
             jnp.asarray(CASES[i][1]),
@@ -92,13 +97,13 @@ def test_fill_residual_reevaluated(result):
         )
         assert bool(ok)
         # the reported fill is that of the returned curve (not extrapolated), and so is the residual
-        assert abs(float(G[S._FILL]) - float(result.fill[i])) <= 1e-15, CASES[i]
+        assert abs(float(G[shoot.FILL]) - float(result.fill[i])) <= 1e-15, CASES[i]
         assert float(result.fill_residual[i]) == float(result.fill[i]) - CASES[i][2]
         assert abs(float(result.fill_residual[i])) < 1e-12, CASES[i]
 
 
 def test_invalid_lane_reported_not_poisoning(result, batched):
-    assert int(result.status[-1]) == S.STATUS_INVALID_INPUT
+    assert int(result.status[-1]) == STATUS_INVALID_INPUT
     assert np.isnan(result.y_end[-1])
     # the regular lanes alone, in a batch of the same shape, give identical numbers
     alone = jax.device_get(batched(*_batch(REGULAR + [REGULAR[0]] * (len(CASES) - len(REGULAR)))))
@@ -109,9 +114,11 @@ def test_invalid_lane_reported_not_poisoning(result, batched):
 
 def test_two_stage_matches_newton():
     p = jnp.array([0.5, 0.3, 0.3])
-    d0 = S.chord_distance(p[2])
-    d1, G1, *_ = jax.jit(lambda p, d0: S._newton(p, d0, S.primary(DEFAULT, ZIK), DEFAULT, 20, atol=1e-12))(p, d0)
-    d2, G2, dG2, n2, ok2, _ = jax.jit(lambda p, d0: S._two_stage(p, d0, DEFAULT, ZIK))(p, d0)
+    d0 = root.chord_distance(p[2])
+    d1, G1, *_ = jax.jit(lambda p, d0: root.newton(p, d0, schemes.primary(DEFAULT, ZIK), DEFAULT, 20, atol=1e-12))(
+        p, d0
+    )
+    d2, G2, dG2, n2, ok2, _ = jax.jit(lambda p, d0: root.two_stage(p, d0, DEFAULT, ZIK))(p, d0)
     assert bool(ok2)
     assert abs(float(d1 - d2)) < 1e-12
     np.testing.assert_allclose(np.asarray(G2[:7]), np.asarray(G1[:7]), atol=1e-12)
@@ -180,7 +187,7 @@ def test_failed_lane_has_zero_tangent_not_nan():
     L = jnp.array([1e-5, 0.2])
     g = jax.jit(jax.grad(f))(L)
     s = jax.jit(jax.vmap(lambda l: solve_surface(l, 0.0, 0.001, st)))(L)
-    assert int(s.status[0]) != S.STATUS_OK and int(s.status[1]) == S.STATUS_OK
+    assert int(s.status[0]) != STATUS_OK and int(s.status[1]) == STATUS_OK
     assert np.isfinite(np.asarray(g)).all() and float(g[0]) == 0.0
     # the good lane is bit-identical (value and derivative) beside a lane that solves
     benign = jnp.array([0.3, 0.2])
@@ -249,7 +256,7 @@ def test_hard_lanes_do_not_depend_on_their_neighbours(result, batched):
 def test_compiled_programs_hold_no_host_callback():
     """JAX does not write programs with host callbacks to the persistent compilation cache; lineax
     puts one (an equinox error_if) into forward mode through the implicit tier unless the solve is
-    traced with runtime errors as NaN (``_surface._runtime_errors_as_nan``)."""
+    traced with runtime errors as NaN (``adjoint.runtime_errors_as_nan``)."""
     import equinox._errors as eqx_errors
 
     programs = {
@@ -269,29 +276,29 @@ def test_branch_cut_off_at_max_steps_is_not_ok():
     st = SolverSettings(n_steps=None, max_steps=3)
     lanes = REGULAR + HARD[:2]
     s = jax.device_get(jax.jit(jax.vmap(lambda L, m, a: solve_surface(L, m, a, st)))(*_batch(lanes)))
-    names = [S.STATUS_NAMES[int(c)] for c in s.status]
+    names = [STATUS_NAMES[int(c)] for c in s.status]
     assert names == ["integration_failed"] * len(lanes), names
     # and diffrax's flag itself, on one shot: cut off vs finished
     args = (jnp.asarray(-0.158), jnp.asarray(0.19315), jnp.asarray(0.4), jnp.zeros((0,)))
-    assert not bool(jax.jit(lambda *a: S._features(*a, S._fallback(st, ZIK))[1])(*args))
-    assert bool(jax.jit(lambda *a: S._features(*a, S._fallback(DEFAULT, ZIK))[1])(*args))
+    assert not bool(jax.jit(lambda *a: shoot.features(*a, schemes.fallback_scheme(st, ZIK))[1])(*args))
+    assert bool(jax.jit(lambda *a: shoot.features(*a, schemes.fallback_scheme(DEFAULT, ZIK))[1])(*args))
 
 
 @pytest.fixture
 def poisoned_jacobian(monkeypatch):
     """The solver with the Jacobian of every lane with mu > 0.5 replaced by NaN (an injected
     failure of the derivative of a lane that solves); the solver cache is cleared around it."""
-    real = S._jacobian
+    real = adjoint._jacobian
 
     def poisoned(d, p, settings, tier, law):
         J = real(d, p, settings, tier, law)
         return jnp.where(p[1] > 0.5, jnp.nan, J)
 
-    monkeypatch.setattr(S, "_jacobian", poisoned)
-    S._solver_for.cache_clear()
+    monkeypatch.setattr(adjoint, "_jacobian", poisoned)
+    adjoint.solver_for.cache_clear()
     jaxdrum.compiled_simulator.cache_clear()
     yield
-    S._solver_for.cache_clear()
+    adjoint.solver_for.cache_clear()
     jaxdrum.compiled_simulator.cache_clear()
 
 
@@ -303,7 +310,7 @@ def test_ok_lane_with_non_finite_jacobian_says_so(poisoned_jacobian):
     L, m, a = jnp.array([0.3, 0.3]), jnp.array([0.4, 0.6]), jnp.array([0.4, 0.4])
     f = jax.vmap(lambda L, m, a: solve_surface(L, m, a, st))
     primal = jax.device_get(jax.jit(f)(L, m, a))
-    assert [S.STATUS_NAMES[int(c)] for c in primal.status] == ["ok", "ok"]  # nothing traced: no derivative asked
+    assert [STATUS_NAMES[int(c)] for c in primal.status] == ["ok", "ok"]  # nothing traced: no derivative asked
 
     def y_end(L):
         s = f(L, m, a)
@@ -313,10 +320,10 @@ def test_ok_lane_with_non_finite_jacobian_says_so(poisoned_jacobian):
         lambda L: (lambda y, pull, st: (st, pull(jnp.ones_like(y))[0]))(*jax.vjp(y_end, L, has_aux=True))
     )(L)
     assert float(grad[0]) != 0.0 and float(grad[1]) == 0.0  # finite loss, the failed lane flagged
-    assert [S.STATUS_NAMES[int(c)] for c in status] == ["ok", "derivative_non_finite"]
+    assert [STATUS_NAMES[int(c)] for c in status] == ["ok", "derivative_non_finite"]
     x = jaxdrum.Inputs(friction=jnp.array([0.4, 0.6]), fill=jnp.array([0.4, 0.4])).as_arrays()
     x = jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), (2,)), x)
     out = jax.device_get(jaxdrum.compiled_simulator(("azimuthal",), ("eta",), st, 101, True)(x))
-    assert [S.STATUS_NAMES[int(c)] for c in out["status"]] == ["ok", "derivative_non_finite"]
+    assert [STATUS_NAMES[int(c)] for c in out["status"]] == ["ok", "derivative_non_finite"]
     sens = out["sensitivities"]["y_end"]["eta"]
     assert np.isfinite(sens[0]) and sens[0] != 0 and np.isnan(sens[1])

@@ -312,17 +312,17 @@ def refilled(solved):
     """The fill of each returned curve, integrated again here from its reported inflection
     distance with the scheme of the tier that solved it (one vmapped call per tier): what the
     solver reports as ``fill`` must be this measurement, not the root find's extrapolation."""
-    from jaxdrum._solve import surface as S
+    from jaxdrum._solve import schemes, shoot
 
     az = solved["azimuthal"]
     d = az["inflection_distance"][:N_GRID] / np.array([c["R"] for c in CASES])
     lam, mu = solved["Lambda"][:N_GRID], np.array([c["mu"] for c in CASES])
     tier = az["solver_tier"][:N_GRID]
     out = np.full(N_GRID, np.nan)
-    for t, scheme in enumerate(S.tier_schemes(SETTINGS, jaxdrum.Zik())):
+    for t, scheme in enumerate(schemes.tier_schemes(SETTINGS, jaxdrum.Zik())):
         lanes = np.nonzero(tier == t)[0]
         if lanes.size:
-            fill = jax.jit(jax.vmap(lambda d, L, m: S._features(d, L, m, jnp.zeros((0,)), scheme)[0][S._FILL]))
+            fill = jax.jit(jax.vmap(lambda d, L, m: shoot.features(d, L, m, jnp.zeros((0,)), scheme)[0][shoot.FILL]))
             out[lanes] = np.asarray(fill(jnp.asarray(d[lanes]), jnp.asarray(lam[lanes]), jnp.asarray(mu[lanes])))
     return out
 
