@@ -51,11 +51,10 @@ def runtime_errors_as_nan():
     lineax differentiates a linear solve with ``throw=True`` unconditionally, so forward mode
     through the implicit (Kvaerno5) tier's stage solves puts an ``error_if`` (a Python host
     callback) in the program, and JAX does not write programs with host callbacks to the
-    persistent compilation cache: measured, a warm ``jaxdrum run`` recompiled everything (32 s
-    instead of seconds). Every failure is reported through ``status`` already (a NaN tangent of a
+    persistent compilation cache. Every failure is reported through ``status`` already (a NaN tangent of a
     failed stage solve makes the lane's Jacobian non-finite, and its tangent is then zeroed), so
     nothing is lost. equinox reads ``EQX_ON_ERROR`` at trace time; it is restored afterwards, and
-    ``tests/test_solver_internals.py`` checks that the compiled programs hold no host callback.
+    ``tests/solve/test_solver_internals.py`` checks that the compiled programs hold no host callback.
     """
     import equinox._errors as eqx_errors
 

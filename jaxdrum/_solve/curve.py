@@ -21,7 +21,7 @@ travel (toe -> shoulder: above the surface, outside the bed), negative inside th
 nearest point of that segment lies inside it, the value is the cross product with the unit
 tangent, smooth even on the curve; at an end point it is the Euclidean distance with that sign.
 The polyline's own error (chord sag ~ kappa h^2 / 8 for curvature kappa and spacing h) is
-measured against a dense curve in ``tests/test_fitting_azimuthal.py`` and in the README.
+measured against a dense curve in ``tests/fitting/test_fitting_azimuthal.py``.
 """
 
 from __future__ import annotations

@@ -99,7 +99,7 @@ class LaneIsolatedTerm(dfx.ODETerm):
     its first step (``unvmap_any(first_step | made_jump)`` in ``AbstractRungeKutta.step``); with
     adaptive steps a lane whose first step was rejected is out of step with the others, and the
     re-evaluated stage differs from the reused one in the last bits, so a lane's result moved by
-    ~1e-16 R with its neighbours (measured with Kvaerno5 on the stress grid). Declaring the vector
+    ~1e-16 R with its neighbours (Kvaerno5 on the stress grid). Declaring the vector
     field "expensive" makes diffrax skip FSAL (one more evaluation per step), and lanes stay
     bit-identical whatever their neighbours. Fixed-step solves keep FSAL: their lanes step in sync.
     """

@@ -104,13 +104,16 @@ def newton(p, d0, scheme: Scheme, settings: SolverSettings, max_steps: int, atol
 
 
 def two_stage(p, d0, settings: SolverSettings, law):
-    """The primary fixed-step root find: Newton on the coarse scheme (a third of the steps) to
+    """The primary fixed-step root find from ``d0`` (units of R) for the parameters
+    ``p`` = (Lambda, mu, alpha, *k): Newton on the coarse scheme (a third of the steps) to
     |step| < 3e-5, then the chord method on the primary scheme with the coarse slope, which is
-    accurate to the coarse discretisation error, so each chord step gains some five digits.
-    Measured on 256 regular cases (n_steps = 9): two or three Newton steps with their
-    forward-mode derivative (2.2x a primal solve each) become two cheap coarse Newton steps and
-    two primal solves; the returned curve is then integrated once more at the final d (``_at``).
-    Returns (d, G, dG/dd, iterations, converged, integrated)."""
+    accurate to the coarse discretisation error, so each chord step gains some five digits; the
+    returned curve is then integrated once more at the final d. An adaptive primary scheme
+    (``n_steps`` None) takes plain Newton.
+
+    Returns:
+        (d, G, dG/dd, iterations, converged, integrated).
+    """
     coarse = coarse_scheme(settings, law)
     if coarse is None:
         return newton(p, d0, primary(settings, law), settings, settings.root.max_newton)

@@ -87,8 +87,13 @@ def gated(need, fn, init):
 
 
 def solve_primal(p, settings: SolverSettings, law):
-    """One lane: returns d, the features G and info = (Newton iterations, status, tier, error,
-    fill residual)."""
+    """Solve one lane, ``p`` = (Lambda, mu, alpha, *k), through the tiers of ``settings`` for the
+    flux law ``law``.
+
+    Returns:
+        d (units of R), the features G (11,) and info = (Newton iterations, status, tier, error
+        estimate in units of R, fill residual), all float; an invalid lane has NaN d, G and error.
+    """
     valid = lane_valid(p, law)
     p = safe_parameters(p, law)
     d0 = chord_distance(p[2])
