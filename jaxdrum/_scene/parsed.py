@@ -12,7 +12,7 @@ from .._inputs.params import INPUT_FIELDS, Inputs, speed_from_fraction
 from .._inputs.validate import SCENE_KEY, check_cases, show
 from .._simulate.registry import Models
 from .._simulate.simulator import EFFECTS
-from .._solve.surface import SolverSettings
+from .._solve.settings import SolverSettings
 from .cases import CaseTable
 from .keys import DEFAULTS, INPUT_KEYS, SPEED_KEYS
 
