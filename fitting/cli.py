@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     from jaxdrum._internal import add_cluster_arguments
 
-    add_cluster_arguments(p, devices=False)  # (the fits run on one device: fitting/_ensemble/_program.py)
+    add_cluster_arguments(p, devices=False)  # (the fits run on one device: fitting/_ensemble/program.py)
     p.set_defaults(func=_cmd_fit)
 
 
@@ -62,7 +62,7 @@ def goodness_line(result) -> str:
 
 def summary(result) -> str:
     """Plain-text summary of a ``FitResult``."""
-    from ._problem._parameters import unit
+    from ._problem.parameters import unit
 
     lines = []
     bounded = getattr(result, "lambda_bounded", None)
@@ -91,7 +91,7 @@ def summary(result) -> str:
 
 def _ensemble_lines(result) -> list[str]:
     """The multi-start's minima and the bootstrap's intervals, for the summary."""
-    from ._problem._parameters import unit
+    from ._problem.parameters import unit
 
     lines = []
     starts = getattr(result, "starts", None)
@@ -127,7 +127,7 @@ def _cmd_fit(args) -> int:
 
     import jaxdrum
 
-    from ._problem._calibration_file import load_calibration
+    from ._problem.calibration_file import load_calibration
 
     with warnings.catch_warnings(record=True) as caught:  # (a ProfileWarning: one line each)
         warnings.simplefilter("always")
@@ -144,8 +144,8 @@ def _cmd_fit(args) -> int:
             "jaxdrum fit: nothing to run on a cluster without [fit] starts or bootstrap; fitting in-process",
             file=sys.stderr,
         )
-    from ._fit._fit import fit
-    from ._outputs._write import write_fit
+    from ._fit.fit import fit
+    from ._outputs.write import write_fit
 
     if cal.comparison:  # (fit and compare connect to the cluster themselves, once)
         return _cmd_compare(args, cal)
@@ -169,9 +169,9 @@ def _cmd_fit(args) -> int:
 
 def _cmd_compare(args, cal) -> int:
     """``[fit] models``: fit every pair, print each fit and the comparison table, write all."""
-    from ._comparison._compare_pairs import compare
-    from ._comparison._comparison_table import comparison_table
-    from ._outputs._write import write_comparison
+    from ._comparison.compare_pairs import compare
+    from ._comparison.comparison_table import comparison_table
+    from ._outputs.write import write_comparison
 
     t0 = time.perf_counter()
     result = compare(cal, progress=not args.quiet)

@@ -39,7 +39,7 @@ out of every fit. The models:
 * **flowing_layer** (chi, mu_w, mu0): depth-averaged mass and momentum of the flowing layer with
   Coulomb friction on the end walls (mu_w, `[model.flowing_layer] end_wall_friction`), a linearised
   mu(I) rheology (chi, `rheology_coefficient`) and the basal friction mu0 (`[material] friction`);
-  docs/models.md and `jaxdrum/_azimuthal/_layer.py` give the equations. It predicts the layer
+  docs/models.md and `jaxdrum/_azimuthal/layer.py` give the equations. It predicts the layer
   thickness h(x) and depth-averaged velocity u(x) (`jaxdrum.layer_profile`), which the DEM
   measures independently (`jaxdrum.extract_flowing_layer`: h is the depth, normal to the surface,
   where the velocity along the surface changes sign)."""),

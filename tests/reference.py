@@ -859,7 +859,7 @@ def reference_end_wall(Lambda, mu, alpha, theta_w, xi, L, R, z, model="zik", n=0
 
 
 # ------------------------------------------------------------------ the flowing layer (issue 19)
-# Written from the equations of the derivation (jaxdrum/_azimuthal/_layer.py's docstring), not
+# Written from the equations of the derivation (jaxdrum/_azimuthal/layer.py's docstring), not
 # from its code: the slope is solved from the implicit law at every point by brentq (the code
 # carries it as a state), the branches are integrated in arc length (the code uses nu = c^(1/7)
 # near the shell) with an event on the shell, and the fill by brentq on d (the code: Newton).

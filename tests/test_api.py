@@ -145,7 +145,7 @@ def _circles(edges: dict[str, set[str]]) -> list[list[str]]:
 
 def test_import_graph_has_no_circles_and_no_private_cross_imports():
     edges, private = _import_graph(ROOT)
-    assert len(edges) > 60 and "jaxdrum._azimuthal._zik" in edges, sorted(edges)  # it read the whole tree
+    assert len(edges) > 60 and "jaxdrum._azimuthal.zik" in edges, sorted(edges)  # it read the whole tree
     assert not _circles(edges), _circles(edges)
     assert not private, private
     # the layers: the solve knows no model family, the model families no driver
@@ -209,7 +209,7 @@ def test_one_table_of_units():
     assert set(INPUT_UNITS) == set(jaxdrum.INPUT_FIELDS) | {"critical_speed_fraction"}
     for f in jaxdrum.INPUT_FIELDS:
         assert KEY_UNITS[jaxdrum._internal.SCENE_KEY[f]] == INPUT_UNITS[f]
-        assert fitting._problem._parameters.FITTABLE[f][2] in (INPUT_UNITS[f], "-", "degrees")
+        assert fitting._problem.parameters.FITTABLE[f][2] in (INPUT_UNITS[f], "-", "degrees")
         assert RANGES[f].unit in (INPUT_UNITS[f], "", "degrees")
     assert RANGES["granular_viscosity"].unit == "Pa s" and RANGES["fill"].unit == ""
     assert output_units("sensitivities.V_disp.eta") == "m / (Pa s)" and output_units("axial.V_disp") == "m"

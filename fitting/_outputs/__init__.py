@@ -1,3 +1,3 @@
-"""What a fit writes: ``_write`` (fit.json, comparison.csv and the figures, all or nothing) and
-``_figures`` (one figure per experiment).
+"""What a fit writes: ``write`` (fit.json, comparison.csv and the figures, all or nothing) and
+``figures`` (one figure per experiment).
 """

@@ -1,9 +1,9 @@
-"""Axial surface models: Eq. [2] and the Chou-Lee fit (``_eq2``), the seam (``_base``), models."""
+"""Axial surface models: Eq. [2] and the Chou-Lee fit (``eq2``), the seam (``base``), models."""
 
-from ._base import AbstractAxialModel
-from ._end_wall import EndWall, wall_weight
-from ._eq2 import V_disp, axial_profile, azimuthal_area, chou_lee, fit_chou_lee
-from ._parabola import Parabola
+from .base import AbstractAxialModel
+from .end_wall import EndWall, wall_weight
+from .eq2 import V_disp, axial_profile, azimuthal_area, chou_lee, fit_chou_lee
+from .parabola import Parabola
 
 #: scene name -> model class
 AXIAL_MODELS = {cls.name: cls for cls in (Parabola, EndWall)}

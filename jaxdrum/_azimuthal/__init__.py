@@ -1,11 +1,11 @@
-"""Azimuthal (cross-sectional) surface models: the seam (``_base``) and the built-in models."""
+"""Azimuthal (cross-sectional) surface models: the seam (``base``) and the built-in models."""
 
-from ._base import AbstractAzimuthalModel, AbstractFluxLaw
-from ._chord import Chord
-from ._layer import FlowingLayer, Taberlet, layer_profile
-from ._public import azimuthal, differentiable_curve, solve_surface, surface_curve, surface_curve_at
-from ._rajchenbach import Rajchenbach, overturn_coefficient
-from ._zik import Zik
+from .base import AbstractAzimuthalModel, AbstractFluxLaw
+from .chord import Chord
+from .layer import FlowingLayer, Taberlet, layer_profile
+from .public import azimuthal, differentiable_curve, solve_surface, surface_curve, surface_curve_at
+from .rajchenbach import Rajchenbach, overturn_coefficient
+from .zik import Zik
 
 #: scene name -> model class (strings become objects only where a scene is read)
 AZIMUTHAL_MODELS = {cls.name: cls for cls in (Zik, Rajchenbach, Chord, FlowingLayer, Taberlet)}

@@ -3,7 +3,7 @@ the result type (``result``), vector fields (``fields``), schemes (``schemes``),
 (``shoot``), the root find (``root``), the fallback tiers (``tiers``), derivatives (``adjoint``),
 the core solve (``core``), sampling (``sample``), the differentiable curve (``curve``) and the
 slope of Zik's law (``slope``). The flux law is always an argument here: the Zik default is the
-public solve's (``jaxdrum._azimuthal._public``)."""
+public solve's (``jaxdrum._azimuthal.public``)."""
 
 from .core import solve_surface
 from .curve import curve_distance, differentiable_curve

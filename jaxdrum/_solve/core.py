@@ -1,5 +1,5 @@
 """The core solve: the free surface of a flux law given explicitly (``solve_surface``); the public
-``jaxdrum.solve_surface`` (``jaxdrum._azimuthal._public``) is this with Zik's law the default."""
+``jaxdrum.solve_surface`` (``jaxdrum._azimuthal.public``) is this with Zik's law the default."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _parameter_vector(Lambda, mu, fill, k):
 def solve_surface(Lambda, mu, fill, settings: SolverSettings, model, parameters=()) -> AzimuthalSurface:
     """Solve the free surface of the flux law ``model``, F(s) = (1 - r^2) / Lambda, with the
     fill-fraction constraint, in units of the drum radius (the public ``jaxdrum.solve_surface``,
-    ``jaxdrum._azimuthal._public``, is this with Zik's law the default model).
+    ``jaxdrum._azimuthal.public``, is this with Zik's law the default model).
 
     Args:
         Lambda: dimensionless lumped parameter of the law (Eq. [4] for Zik's; > 0).

@@ -216,8 +216,8 @@ def test_identifiability_threshold_uses_the_scaled_chi2(example):
     """``laplace`` sets the variance factor to c-hat = chi^2 / dof (> 1) with sigma (before: 1), and
     ``lambda_bounds`` measures Delta chi^2 in it: a flat limit 50 above the minimum in raw chi^2 is
     "not excluded" (< 9) when chi^2 / dof = 10 (50 / 10 = 5), and excluded when chi^2 / dof < 1."""
-    from fitting._fit import _lambda_bounds
-    from fitting._least_squares import _uncertainty
+    from fitting._fit import lambda_bounds
+    from fitting._least_squares import uncertainty
 
     rng = np.random.default_rng(0)
     n = 82
@@ -226,7 +226,7 @@ def test_identifiability_threshold_uses_the_scaled_chi2(example):
     for chi2_dof, fires in ((10.0, True), (0.9, False)):
         r = rng.normal(size=n)
         r *= np.sqrt(chi2_dof * (n - 2)) / np.linalg.norm(r)
-        unc = _uncertainty.laplace(example.parameters, u, J, r, True, n)
+        unc = uncertainty.laplace(example.parameters, u, J, r, True, n)
         assert unc.residual_variance == pytest.approx(max(1.0, chi2_dof), rel=1e-12)
         assert unc.scale == pytest.approx(np.sqrt(max(1.0, chi2_dof)), rel=1e-12)
         loss = 0.5 * float(r @ r)
@@ -236,7 +236,7 @@ def test_identifiability_threshold_uses_the_scaled_chi2(example):
             rr = r * np.sqrt((2 * loss + (50.0 if far else 0.0)) / (r @ r))
             return {"status": np.zeros(2, int), "r": rr}
 
-        out = _lambda_bounds.lambda_bounds(example, evaluate, None, u, loss, unc, np.array([1.0, 0.6]))
+        out = lambda_bounds.lambda_bounds(example, evaluate, None, u, loss, unc, np.array([1.0, 0.6]))
         assert bool(out["warning"]) is fires, (chi2_dof, out)
 
 
@@ -244,12 +244,12 @@ def test_multistart_thresholds_use_the_scaled_chi2(example):
     """The multi-start's unit of Delta chi^2 is c-hat = max(1, chi^2 / dof) with sigma (before: 1):
     two minima 20 apart in raw chi^2 at chi^2 / dof = 70 are "within Delta chi^2 < 3.84" (20 / 70),
     and fits whose predictions differ by 0.5 in raw chi^2 are one minimum (0.5 / 70 < 0.01)."""
-    from fitting._ensemble import _multistart
+    from fitting._ensemble import multistart
 
     dof = example.n_points - 2
     loss = 0.5 * 70.0 * dof
-    assert _multistart._residual_variance(example, loss) == pytest.approx(70.0, rel=1e-12)
-    assert _multistart._residual_variance(example, 0.5 * 0.5 * dof) == 1.0
+    assert multistart._residual_variance(example, loss) == pytest.approx(70.0, rel=1e-12)
+    assert multistart._residual_variance(example, 0.5 * 0.5 * dof) == 1.0
     r0 = np.zeros(example.n_points)
     r1 = r0.copy()
     r1[0] = np.sqrt(0.5)
@@ -261,29 +261,29 @@ def test_multistart_thresholds_use_the_scaled_chi2(example):
         "u": np.array([[np.log(0.004), 0.3], [np.log(0.0041), 0.3]]),
         "features": np.zeros((2, 2, 8)),
     }
-    assert len(_multistart.group_minima(lanes, example.parameters, 70.0)) == 1
-    assert len(_multistart.group_minima(lanes, example.parameters, 1.0)) == 2
-    mins = _multistart.group_minima(lanes, example.parameters, 1.0)
+    assert len(multistart.group_minima(lanes, example.parameters, 70.0)) == 1
+    assert len(multistart.group_minima(lanes, example.parameters, 1.0)) == 2
+    mins = multistart.group_minima(lanes, example.parameters, 1.0)
     mins[1].loss = loss + 10.0  # Delta chi^2 raw 20
     ens = {"lanes": {**lanes, "loss": np.array([loss, loss + 10.0])}, "minima": mins, "n": 2}
-    _, warnings = _multistart.starts_report(example, ens, loss)
+    _, warnings = multistart.starts_report(example, ens, loss)
     assert any("within Delta chi^2 < 3.84" in w for w in warnings), warnings
-    _, warnings = _multistart.starts_report(example, ens, 0.5 * 0.5 * dof)  # chi^2 / dof < 1: raw units
+    _, warnings = multistart.starts_report(example, ens, 0.5 * 0.5 * dof)  # chi^2 / dof < 1: raw units
     assert not any("within Delta chi^2" in w for w in warnings), warnings
 
 
 def test_bootstrap_draws_do_not_depend_on_the_sigma_scale(example, noisy_02, optimistic_fits):
     """The residual bootstrap resamples the actual residuals: the same data and fit with every
     sigma divided by 3 give the same resampled heights (m), so its intervals need no Birge factor."""
-    from fitting._ensemble import _bootstrap
-    from fitting._least_squares._objective import compiled_objective, pack
+    from fitting._ensemble import bootstrap
+    from fitting._least_squares.objective import compiled_objective, pack
 
     a = optimistic_fits[0]
     ys = []
     for sigma in (1e-4, 1e-4 / 3):
         cal = with_sigma(noisy_02, sigma)
         out = jax.device_get(compiled_objective(cal.parameters, cal.settings, cal.models)(a.u, pack(cal)))
-        ys.append(np.asarray(_bootstrap.bootstrap_data(cal, a.u, dict(out), 16, 3).y))
+        ys.append(np.asarray(bootstrap.bootstrap_data(cal, a.u, dict(out), 16, 3).y))
     np.testing.assert_allclose(ys[0], ys[1], rtol=0, atol=1e-12)
 
 
@@ -583,12 +583,12 @@ def test_profile_reader_format(tmp_path):
 
 
 def test_nothing_written_when_writing_fails(clean_fit, tmp_path, monkeypatch):
-    import fitting._outputs._figures
+    import fitting._outputs.figures
 
     def boom(result):
         raise RuntimeError("figure failed")
 
-    monkeypatch.setattr(fitting._outputs._figures, "fit_figures", boom)
+    monkeypatch.setattr(fitting._outputs.figures, "fit_figures", boom)
     with pytest.raises(RuntimeError):
         fitting.write_fit(clean_fit, tmp_path / "out")
     assert not (tmp_path / "out").exists()

@@ -22,8 +22,8 @@ from scipy import integrate, optimize
 
 import fitting
 import jaxdrum
-from fitting._ensemble import _bootstrap
-from fitting._least_squares import _objective
+from fitting._ensemble import bootstrap
+from fitting._least_squares import objective
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -208,12 +208,12 @@ def test_bootstrap_moves_cross_section_points_along_the_normal(example, example_
     data0 = fitting.pack(cal)
     out = fitting.compiled_objective(cal.parameters, cal.settings, cal.models)(u, data0)
     out = {k: np.asarray(v) for k, v in out.items()}
-    data = _bootstrap.bootstrap_data(cal, u, out, 3, seed=4)
-    prog = _bootstrap._curves_program(cal.parameters, cal.settings, cal.models)
+    data = bootstrap.bootstrap_data(cal, u, out, 3, seed=4)
+    prog = bootstrap._curves_program(cal.parameters, cal.settings, cal.models)
     curves = np.asarray(prog(out["features"], u, data0))
     E, N = data0.y.shape
     M = data0.az_xy.shape[1]
-    m = _objective.mask(cal)
+    m = objective.mask(cal)
     q, _ = np.linalg.qr(out["J"][m])
     h = np.zeros(m.size)
     h[m] = np.sum(q * q, axis=1)
@@ -349,7 +349,7 @@ def test_shipped_cross_sections_are_labelled_synthetic():
 def test_parameter_at_its_bound_is_reported_as_such():
     """A fit that runs mu to 0 (as DEM cross-sections steeper than any Zik surface do) says the
     parameter ran to its bound, not that the data do not depend on it, and gives no error bar."""
-    from fitting._least_squares._uncertainty import laplace
+    from fitting._least_squares.uncertainty import laplace
 
     rng = np.random.default_rng(0)
     J = np.stack([rng.normal(size=40), np.zeros(40)], axis=1)  # d r / d u: mu's column has vanished

@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 
 import fitting
-from fitting._ensemble import _bootstrap, _lane_optimiser, _multistart
-from fitting._least_squares import _objective
-from fitting._least_squares._objective import compiled_objective, pack
-from fitting._problem import _parameters
+from fitting._ensemble import bootstrap, lane_optimiser, multistart
+from fitting._least_squares import objective
+from fitting._least_squares.objective import compiled_objective, pack
+from fitting._problem import parameters
 from jaxdrum._outputs.results import MARKER
 from jaxdrum.cli import main
 
@@ -57,20 +57,20 @@ def multi(example):
 # --------------------------------------------------------------------------- multi-start
 def test_start_points_are_a_sobol_sample_of_the_box(example):
     cal = dataclasses.replace(example, starts=32, seed=5, box=(("granular_viscosity", (1e-3, 0.1)),))
-    U = _multistart.start_points(cal)
+    U = multistart.start_points(cal)
     assert U.shape == (33, 2)
-    values = np.array([_parameters.physical_numpy(cal.parameters, u) for u in U])
+    values = np.array([parameters.physical_numpy(cal.parameters, u) for u in U])
     np.testing.assert_allclose(values[0], example.start, rtol=1e-14)  # the file's guess first
     eta, mu = values[1:, 0], values[1:, 1]
     assert np.all((eta > 1e-3) & (eta < 0.1))
-    lo, hi = _multistart.default_box("friction", 0.3)
+    lo, hi = multistart.default_box("friction", 0.3)
     assert (lo, hi) == pytest.approx((0.05 * np.sqrt(3), 0.95 * np.sqrt(3)))
     assert np.all((mu > lo) & (mu < hi))
     # log-uniform in eta: each decade holds half of the points (a Sobol sample: to within 2)
     assert abs(np.sum(eta < 1e-2) - 16) <= 2
     assert abs(np.sum(mu < 0.5 * (lo + hi)) - 16) <= 2
-    np.testing.assert_array_equal(U, _multistart.start_points(cal))  # reproducible
-    assert not np.allclose(U[1:], _multistart.start_points(dataclasses.replace(cal, seed=6))[1:])
+    np.testing.assert_array_equal(U, multistart.start_points(cal))  # reproducible
+    assert not np.allclose(U[1:], multistart.start_points(dataclasses.replace(cal, seed=6))[1:])
 
 
 def test_multistart_finds_the_single_fits_minimum(multi, single, example):
@@ -111,21 +111,21 @@ def test_group_minima_by_predictions():
     with a range of parameter values); distinct predictions are distinct minima, best first;
     unconverged and failed fits are no minima."""
     a, b = np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0])
-    tiny = np.array([0.0, 0.0, 0.9 * np.sqrt(_multistart.SAME_MINIMUM)])  # s^2 = 1
+    tiny = np.array([0.0, 0.0, 0.9 * np.sqrt(multistart.SAME_MINIMUM)])  # s^2 = 1
     lanes = _lanes(
         [b, a, a + tiny, b + 2 * tiny, a, b],
         loss=[2.0, 0.5, 0.5 + 1e-9, 2.1, 0.4, 0.1],
         ok=[True, True, True, True, True, False],
         converged=[True, True, True, True, False, True],
     )
-    minima = _multistart.group_minima(lanes, ("granular_viscosity", "speed"), 1.0)
+    minima = multistart.group_minima(lanes, ("granular_viscosity", "speed"), 1.0)
     assert [m.starts for m in minima] == [2, 1, 1]  # a (lanes 1, 2), then b (0), then b + 2 tiny (3)
     assert [m.loss for m in minima] == [0.5, 2.0, 2.1]
     assert [m.from_file_start for m in minima] == [False, True, False]
     np.testing.assert_allclose(minima[0].low, [2.0, 2.0])  # lanes 1 and 2: u = ln 2, ln 3
     np.testing.assert_allclose(minima[0].high, [3.0, 3.0])
     # with a larger noise level the last two are the same minimum
-    assert [m.starts for m in _multistart.group_minima(lanes, ("granular_viscosity", "speed"), 100.0)] == [2, 2]
+    assert [m.starts for m in multistart.group_minima(lanes, ("granular_viscosity", "speed"), 100.0)] == [2, 2]
 
 
 class _TwoMinima:
@@ -157,7 +157,7 @@ def test_lane_levenberg_marquardt_matches_scipy_and_finds_both_minima(example):
     from scipy.optimize import least_squares
 
     U0 = np.array([[-2.0, 0.0], [2.0, 0.0], [-0.5, 3.0], [0.4, -1.0], [-3.0, 1.0], [1.5, 2.0], [-1.2, 0.0], [3.0, 3.0]])
-    lanes = _lane_optimiser.fit_chunks(_TwoMinima(), U0, np.zeros((8, 1)), max_iterations=200)
+    lanes = lane_optimiser.fit_chunks(_TwoMinima(), U0, np.zeros((8, 1)), max_iterations=200)
     assert lanes["converged"].all() and lanes["ok"].all()
     for k, u0 in enumerate(U0):
         ref = least_squares(_TwoMinima.residuals, u0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
@@ -168,12 +168,12 @@ def test_lane_levenberg_marquardt_matches_scipy_and_finds_both_minima(example):
     x = local[:, 0]
     assert len(local) == 4 and np.all(np.abs(2 * x * (x**2 - 1) + 0.09 * (x - 1)) < 1e-8) and np.all(x < -0.9)
     np.testing.assert_allclose(local[:, 1], x, atol=1e-9)
-    minima = _multistart.group_minima(lanes, example.parameters, 1.0)
+    minima = multistart.group_minima(lanes, example.parameters, 1.0)
     assert [m.starts for m in minima] == [4, 4] and minima[0].loss < 1e-20 < minima[1].loss
     assert minima[1].from_file_start and not minima[0].from_file_start
     ens = {"lanes": lanes, "minima": minima, "n": 8, "best_u": minima[0].u}
     cal = dataclasses.replace(example, starts=7)
-    report, warnings = _multistart.starts_report(cal, ens, minima[0].loss)
+    report, warnings = multistart.starts_report(cal, ens, minima[0].loss)
     assert len(report["minima"]) == 2 and report["minima"][1]["delta_chi2"] == pytest.approx(2 * minima[1].loss)
     assert any("stops in a local minimum" in w for w in warnings), warnings
 
@@ -188,7 +188,7 @@ def test_bootstrap_report_withholds_what_the_data_do_not_determine(example):
     lam = np.abs(rng.normal(1.0, 0.1, size=(K, 2)))
     lam[0, 0] = np.inf
     feats = np.zeros((K, 2, 8))
-    feats[:, :, _objective.FEATURES.index("Lambda")] = lam
+    feats[:, :, objective.FEATURES.index("Lambda")] = lam
     lanes = {
         "u": u,
         "ok": np.r_[np.ones(K - 2, bool), False, True],
@@ -196,7 +196,7 @@ def test_bootstrap_report_withholds_what_the_data_do_not_determine(example):
         "features": feats,
     }
     cal = dataclasses.replace(example, bootstrap=K)
-    report, warnings = _bootstrap.bootstrap_report(cal, lanes, identifiable=np.array([True, False]))
+    report, warnings = bootstrap.bootstrap_report(cal, lanes, identifiable=np.array([True, False]))
     assert report["converged"] == K - 5 and report["failed"] == 1 and report["stopped_unconverged"] == 4
     eta = report["parameters"]["granular_viscosity"]
     assert eta["n"] == K - 1 and eta["p2.5"] < 0.004 < eta["p97.5"] and eta["std"] > 0
@@ -206,7 +206,7 @@ def test_bootstrap_report_withholds_what_the_data_do_not_determine(example):
     assert slow["n_infinite"] == 1 and slow["std"] is None and slow["p97.5"] is None and slow["p84"] is not None
     assert any("no interval for friction" in w for w in warnings)
     assert any("refits converged" in w for w in warnings)  # 35 of 40 < 90 %
-    bounded, _ = _bootstrap.bootstrap_report(cal, lanes, lambda_bounded=True)
+    bounded, _ = bootstrap.bootstrap_report(cal, lanes, lambda_bounded=True)
     assert all("withheld" in q for q in bounded["Lambda"].values())
 
 
@@ -243,10 +243,10 @@ def test_bootstrap_resamples_the_modified_residuals(example, single):
     cal = example
     out = compiled_objective(cal.parameters, cal.settings, cal.models)(single.u, pack(cal))
     out = {k: np.asarray(v) for k, v in out.items()}
-    data = _bootstrap.bootstrap_data(cal, single.u, out, 5, seed=9)
-    np.testing.assert_array_equal(data.y, _bootstrap.bootstrap_data(cal, single.u, out, 5, seed=9).y)
-    assert not np.array_equal(data.y, _bootstrap.bootstrap_data(cal, single.u, out, 5, seed=10).y)
-    m = _objective.mask(cal)
+    data = bootstrap.bootstrap_data(cal, single.u, out, 5, seed=9)
+    np.testing.assert_array_equal(data.y, bootstrap.bootstrap_data(cal, single.u, out, 5, seed=9).y)
+    assert not np.array_equal(data.y, bootstrap.bootstrap_data(cal, single.u, out, 5, seed=10).y)
+    m = objective.mask(cal)
     q, _ = np.linalg.qr(out["J"][m])
     h = np.zeros(m.size)
     h[m] = np.sum(q * q, axis=1)

@@ -26,8 +26,8 @@ from scipy import stats
 
 import fitting
 import jaxdrum
-from fitting._comparison import _criteria
-from fitting._problem import _parameters
+from fitting._comparison import criteria
+from fitting._problem import parameters
 from jaxdrum.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,42 +41,40 @@ def chi2_1_sf(x):
 
 # --------------------------------------------------------------------------- statistics by hand
 def test_information_criteria_by_hand():
-    ic = _criteria.information_criteria(82, 2, chi2=93.0)
+    ic = criteria.information_criteria(82, 2, chi2=93.0)
     assert ic["aic"] == pytest.approx(97.0, abs=1e-12)
     assert ic["bic"] == pytest.approx(93.0 + 2 * 4.406719247264253, abs=1e-12)  # ln 82
-    ic = _criteria.information_criteria(10, 3, rss=0.5)  # sigma unknown: n ln(RSS / n)
+    ic = criteria.information_criteria(10, 3, rss=0.5)  # sigma unknown: n ln(RSS / n)
     assert ic["minus2_log_likelihood"] == pytest.approx(10 * -2.995732273553991, abs=1e-12)  # ln 0.05
     assert ic["aic"] == pytest.approx(-29.95732273553991 + 6, abs=1e-12)
     assert ic["bic"] == pytest.approx(-29.95732273553991 + 3 * 2.302585092994046, abs=1e-12)
     with pytest.raises(ValueError):
-        _criteria.information_criteria(10, 1, chi2=1.0, rss=1.0)
+        criteria.information_criteria(10, 1, chi2=1.0, rss=1.0)
 
 
 def test_akaike_weights_and_ranking_by_hand():
-    delta, w = _criteria.akaike_weights([102.0, 100.0, 106.0, math.nan])
+    delta, w = criteria.akaike_weights([102.0, 100.0, 106.0, math.nan])
     np.testing.assert_allclose(delta[:3], [2.0, 0.0, 6.0])
     assert delta[3] == math.inf and w[3] == 0.0
     total = 1 + math.exp(-1) + math.exp(-3)
     np.testing.assert_allclose(w[:3], [math.exp(-1) / total, 1 / total, math.exp(-3) / total], rtol=1e-14)
     assert w.sum() == pytest.approx(1.0)
-    assert list(_criteria.ranking([102.0, 100.0, 106.0, math.nan])) == [2, 1, 3, 4]
+    assert list(criteria.ranking([102.0, 100.0, 106.0, math.nan])) == [2, 1, 3, 4]
 
 
 def test_boundary_lr_pvalue_by_hand():
     # one parameter on the boundary: p = 0.5 P(chi2_1 >= LR); at LR = 0 the point mass counts: p = 1
-    assert _criteria.boundary_lr_pvalue(0.0) == 1.0
+    assert criteria.boundary_lr_pvalue(0.0) == 1.0
     for lr in (0.1, 1.0, 2.705543454095404, 3.841458820694124, 25.0):
-        assert _criteria.boundary_lr_pvalue(lr) == pytest.approx(0.5 * chi2_1_sf(lr), rel=1e-12)
-    assert _criteria.boundary_lr_pvalue(3.841458820694124) == pytest.approx(0.025, rel=1e-9)
+        assert criteria.boundary_lr_pvalue(lr) == pytest.approx(0.5 * chi2_1_sf(lr), rel=1e-12)
+    assert criteria.boundary_lr_pvalue(3.841458820694124) == pytest.approx(0.025, rel=1e-9)
     # two extra parameters, one on the boundary: 0.5 P(chi2_1 >= LR) + 0.5 P(chi2_2 >= LR)
     lr = 5.991464547107979
-    assert _criteria.boundary_lr_pvalue(lr, 2) == pytest.approx(
-        0.5 * chi2_1_sf(lr) + 0.5 * math.exp(-lr / 2), rel=1e-12
-    )
-    assert _criteria.wilks_lr_pvalue(lr, 2) == pytest.approx(0.05, rel=1e-9)
-    assert _criteria.likelihood_ratio(82, chi2_simple=110.0, chi2_rich=100.0) == 10.0
-    assert _criteria.likelihood_ratio(82, chi2_simple=100.0, chi2_rich=100.5) == 0.0  # clipped
-    assert _criteria.likelihood_ratio(50, rss_simple=2.0, rss_rich=1.0) == pytest.approx(50 * math.log(2.0))
+    assert criteria.boundary_lr_pvalue(lr, 2) == pytest.approx(0.5 * chi2_1_sf(lr) + 0.5 * math.exp(-lr / 2), rel=1e-12)
+    assert criteria.wilks_lr_pvalue(lr, 2) == pytest.approx(0.05, rel=1e-9)
+    assert criteria.likelihood_ratio(82, chi2_simple=110.0, chi2_rich=100.0) == 10.0
+    assert criteria.likelihood_ratio(82, chi2_simple=100.0, chi2_rich=100.5) == 0.0  # clipped
+    assert criteria.likelihood_ratio(50, rss_simple=2.0, rss_rich=1.0) == pytest.approx(50 * math.log(2.0))
 
 
 def test_boundary_mixture_matches_simulation_of_its_definition():
@@ -85,42 +83,42 @@ def test_boundary_mixture_matches_simulation_of_its_definition():
     z = np.random.default_rng(3).standard_normal(400_000)
     lr = np.maximum(z, 0.0) ** 2
     for c in (0.5, 1.0, 2.71, 5.0):
-        assert np.mean(lr >= c) == pytest.approx(_criteria.boundary_lr_pvalue(c), abs=3e-3)
+        assert np.mean(lr >= c) == pytest.approx(criteria.boundary_lr_pvalue(c), abs=3e-3)
 
 
 def test_overdispersion_criteria_by_hand():
     """QAIC / QBIC (Burnham & Anderson 2002, Sect. 2.5) and c-hat from the largest model, by hand."""
     # c-hat: the largest k (3) wins over a better-fitting smaller model; of two with k = 3 the smaller chi^2/dof
-    c, i = _criteria.c_hat([700.0, 1000.0, 1400.0, 900.0], [2, 3, 3, 1], 103)
+    c, i = criteria.c_hat([700.0, 1000.0, 1400.0, 900.0], [2, 3, 3, 1], 103)
     assert (c, i) == (pytest.approx(10.0, rel=1e-15), 1)
-    assert _criteria.c_hat([50.0, 60.0], [1, 2], 102) == (1.0, 1)  # chi^2/dof < 1: c-hat = 1
-    q = _criteria.quasi_criteria(103, 2, 700.0, 10.0)
+    assert criteria.c_hat([50.0, 60.0], [1, 2], 102) == (1.0, 1)  # chi^2/dof < 1: c-hat = 1
+    q = criteria.quasi_criteria(103, 2, 700.0, 10.0)
     assert q["K"] == 3 and q["qaic"] == pytest.approx(70.0 + 6.0, abs=1e-12)
     assert q["qbic"] == pytest.approx(70.0 + 3 * 4.634728988229636, abs=1e-12)  # ln 103
-    q1 = _criteria.quasi_criteria(103, 2, 95.0, 1.0)  # c-hat = 1: QAIC = AIC
-    assert q1["qaic"] == _criteria.information_criteria(103, 2, chi2=95.0)["aic"]
+    q1 = criteria.quasi_criteria(103, 2, 95.0, 1.0)  # c-hat = 1: QAIC = AIC
+    assert q1["qaic"] == criteria.information_criteria(103, 2, chi2=95.0)["aic"]
     with pytest.raises(ValueError):
-        _criteria.quasi_criteria(10, 1, 5.0, 0.5)
+        criteria.quasi_criteria(10, 1, 5.0, 0.5)
 
 
 def test_f_test_by_hand():
     """F = (Delta chi^2 / q) / (chi^2_rich / dof_rich); p from scipy.stats.f, with the boundary mixture."""
     from scipy import stats
 
-    F, p = _criteria.f_test(1000.0, 700.0, 1, 100, boundary=False)
+    F, p = criteria.f_test(1000.0, 700.0, 1, 100, boundary=False)
     assert F == pytest.approx(300.0 / 7.0, rel=1e-14)
     assert p == pytest.approx(stats.f.sf(300.0 / 7.0, 1, 100), rel=1e-12)
-    F, p = _criteria.f_test(740.0, 700.0, 1, 100)  # one parameter on the boundary: 0.5 P(F_(1,100) >= F)
+    F, p = criteria.f_test(740.0, 700.0, 1, 100)  # one parameter on the boundary: 0.5 P(F_(1,100) >= F)
     assert F == pytest.approx(40.0 / 7.0, rel=1e-14)
     assert p == pytest.approx(0.5 * stats.f.sf(40.0 / 7.0, 1, 100), rel=1e-12)
-    assert _criteria.f_test(700.0, 700.5, 1, 100) == (0.0, 1.0)  # clipped; the point mass
-    F, p = _criteria.f_test(760.0, 700.0, 2, 100)  # q = 2: 0.5 P(F_(1,100) >= 2F) + 0.5 P(F_(2,100) >= F)
+    assert criteria.f_test(700.0, 700.5, 1, 100) == (0.0, 1.0)  # clipped; the point mass
+    F, p = criteria.f_test(760.0, 700.0, 2, 100)  # q = 2: 0.5 P(F_(1,100) >= 2F) + 0.5 P(F_(2,100) >= F)
     assert F == pytest.approx(30.0 / 7.0, rel=1e-14)
     assert p == pytest.approx(0.5 * stats.f.sf(60.0 / 7.0, 1, 100) + 0.5 * stats.f.sf(30.0 / 7.0, 2, 100), rel=1e-12)
     # for many degrees of freedom at chi^2_rich / dof = 1 the F test tends to the chi^2 (LR) test
-    F, p = _criteria.f_test(10**7 + 10.0, 10.0**7, 1, 10**7)
-    assert F == pytest.approx(10.0, rel=1e-9) and p == pytest.approx(_criteria.boundary_lr_pvalue(10.0), rel=1e-3)
-    assert _criteria.goodness_of_fit(93.0, 80) == pytest.approx(stats.chi2.sf(93.0, 80), rel=1e-14)
+    F, p = criteria.f_test(10**7 + 10.0, 10.0**7, 1, 10**7)
+    assert F == pytest.approx(10.0, rel=1e-9) and p == pytest.approx(criteria.boundary_lr_pvalue(10.0), rel=1e-3)
+    assert criteria.goodness_of_fit(93.0, 80) == pytest.approx(stats.chi2.sf(93.0, 80), rel=1e-14)
 
 
 # --------------------------------------------------------------------------- comparisons on data
@@ -392,7 +390,7 @@ def test_no_p_value_where_the_nested_parameter_is_not_identified(n_stderr, n_ide
     identified") where the rajchenbach fit does not identify n (its identifiability diagnosis or a
     relative standard error above 1), and given where it does; C, which carries Lambda (the boundary
     parameter), is not asked to be identified."""
-    from fitting._comparison import _compare_pairs, _comparison_result, _comparison_table
+    from fitting._comparison import compare_pairs, comparison_result, comparison_table
 
     rich = _fake_fit(
         "rajchenbach",
@@ -407,7 +405,7 @@ def test_no_p_value_where_the_nested_parameter_is_not_identified(n_stderr, n_ide
         {"model": "chord+parabola", "n": 100, "k": 1, "dof": 99, "chi2": 330.0},
         {"model": "rajchenbach+parabola", "n": 100, "k": 3, "dof": 97, "chi2": 300.0},
     ]
-    (t,), _ = _compare_pairs.nested_tests([simple, rich], rows)
+    (t,), _ = compare_pairs.nested_tests([simple, rich], rows)
     assert t["extra_parameters"] == ["flux_coefficient", "flux_exponent"] and t["df"] == 2
     assert t["F"] == pytest.approx((30.0 / 2) / (300.0 / 97), rel=1e-12)  # the statistic is still given
     if identified:
@@ -415,7 +413,7 @@ def test_no_p_value_where_the_nested_parameter_is_not_identified(n_stderr, n_ide
     else:
         assert t["p_value"] is None and t["p_value_raw"] is None
         assert [s.split(" ")[0] for s in t["not_identified"]] == ["flux_exponent"]
-        res = _comparison_result.ComparisonResult(None, (simple, rich), rows, [t], [], True)
+        res = comparison_result.ComparisonResult(None, (simple, rich), rows, [t], [], True)
         for r in rows:
             r.update(
                 rank=1,
@@ -432,7 +430,7 @@ def test_no_p_value_where_the_nested_parameter_is_not_identified(n_stderr, n_ide
                 parameters={},
                 converged=True,
             )
-        line = [x for x in _comparison_table.comparison_table(res).splitlines() if "F test" in x][0]
+        line = [x for x in comparison_table.comparison_table(res).splitlines() if "F test" in x][0]
         assert "not identified (flux_exponent" in line and "p =" not in line
 
 
@@ -570,7 +568,7 @@ def test_jacobian_of_a_non_default_axial_model_matches_finite_differences(tmp_pa
     assert cal.parameters == ("friction", "wall_repose_angle", "wall_decay_length")
     evaluate = fitting.compiled_objective(cal.parameters, cal.settings, cal.models)
     data = jax.tree_util.tree_map(np.asarray, fitting.pack(cal))
-    u0 = np.array([_parameters.to_unconstrained(f, v) for f, v in zip(cal.parameters, [0.45, 38.0, 0.04])])
+    u0 = np.array([parameters.to_unconstrained(f, v) for f, v in zip(cal.parameters, [0.45, 38.0, 0.04])])
     out = jax.device_get(evaluate(u0, data))
     assert np.all(out["status"] == 0) and np.all(np.isfinite(out["r"]))
     np.testing.assert_allclose(out["grad"], out["J"].T @ out["r"], rtol=1e-10)

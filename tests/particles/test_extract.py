@@ -223,7 +223,7 @@ def test_mirror(known, frames, scene, tmp_path):
 def test_cli_lammps_gz_and_csv(known, frames, scene_file, tmp_path, capsys):
     """The CLI end to end on a gzipped LAMMPS dump and on CSV snapshots; fit's reader takes the
     axial profile as it is."""
-    from fitting._problem._profiles import read_profile
+    from fitting._problem.profiles import read_profile
 
     dump = tmp_path / "dump.drum.gz"
     _write_dump(dump, frames[:4], opener=gzip.open)

@@ -123,7 +123,7 @@ def _cross_section_csv(path, x, y, continued=None, plane=None):
 
 
 def _calibration(tmp_path, **experiment):
-    from fitting._problem._calibration_file import parse_calibration
+    from fitting._problem.calibration_file import parse_calibration
 
     data = {
         "drum": {"radius": 0.1, "length": 0.2},
@@ -150,7 +150,7 @@ def test_continued_left_out_unless_asked(tmp_path):
 
 
 def test_end_wall_photo_warns(tmp_path):
-    from fitting._problem._profiles import ProfileWarning
+    from fitting._problem.profiles import ProfileWarning
 
     x, y = _line()
     _cross_section_csv(tmp_path / "xs.csv", x, y, plane="end_wall")
@@ -183,7 +183,7 @@ def test_photo_profile_is_end_wall(tmp_path):
 
     from skimage import io
 
-    from fitting._problem._profiles import read_azimuthal_profile
+    from fitting._problem.profiles import read_azimuthal_profile
     from jaxdrum._particles.readers import read_image
 
     n, rpx = 406, 203.0
