@@ -83,23 +83,34 @@ for name, c in case.items():
           f"{p['bed_solids_fraction']['value']:9.3f} {s['repose_angle']['value']:11.1f}")"""),
     md("""## 1. Each speed alone: `flowing_layer` (chi, mu_w, mu0) and Zik (eta, mu)
 
-One calibration per case and model (the fitting package's public API, as `jaxdrum fit` runs it).
-Starting values near the optimum found by a first run (mu_w 1, chi 2.5, mu0 0.05; Zik eta 0.02 Pa s,
-mu 0.3) and at most 60 L-BFGS iterations before the Levenberg-Marquardt polish keep the notebook's
-CPU time down on a shared 2-core machine. The fit output scales each standard error by sqrt(chi^2 / dof) where that exceeds 1 and reports a
-parameter at a bound as not identifiable. The residual is the signed distance of each DEM point
+One calibration per case and model (the fitting package's public API, as `jaxdrum fit` runs it),
+from starting values near the optimum found by a first run (mu_w 1, chi 2.5; Zik eta 0.02 Pa s,
+mu 0.3; a Zik mu that runs to its bound 0 is fixed there and the fit repeated, for the same
+reason as below), with at most 200 L-BFGS iterations before the Levenberg-Marquardt polish.
+
+**mu0 is fixed at 0, not fitted.** In the first execution of this notebook (30, 60, 75 %, mu0 fitted
+from 0.05) mu0 ran to its bound 0 (1e-16) in every separate fit and in the joint fit; a parameter at
+its bound leaves the Levenberg-Marquardt polish without a step that lowers the loss, so none of
+those fits converged (raising the iteration cap does not change that). With mu0 fixed at the bound
+the fit of (chi, mu_w) has the same chi^2 and can converge. Whether mu0 = 0 is still the best basal
+friction with the new cases is checked, to first order, after each fit: chi^2 at mu0 = 0.01 with
+(chi, mu_w) kept (at an optimum in (chi, mu_w) the first-order change of the re-optimised chi^2 is
+that partial change), so a positive increase means mu0 wants to be below 0. The fit output scales each standard error by sqrt(chi^2 / dof) where that exceeds 1 and reports a
+parameter at a bound as not identifiable; each fit's line says whether it converged (the numbers of
+a fit that did not are not a result). The residual is the signed distance of each DEM point
 from the model curve (positive: DEM above the model); "thirds" are the mean residual over the toe,
 middle and shoulder thirds of the measured points."""),
-    code("""START = {"flowing_layer": {"end_wall_friction": 1.0, "rheology_coefficient": 2.5, "friction": 0.05},
+    code("""START = {"flowing_layer": {"end_wall_friction": 1.0, "rheology_coefficient": 2.5, "friction": 0.0},  # mu0 fixed at 0
          "zik": {"granular_viscosity": 0.02, "friction": 0.3}}
-PARAMS = {"flowing_layer": ["rheology_coefficient", "end_wall_friction", "friction"],
+PARAMS = {"flowing_layer": ["rheology_coefficient", "end_wall_friction"],
           "zik": ["granular_viscosity", "friction"]}
+MAX_ITERATIONS = 200
 
-def calibration(names, model, length=None):
+def calibration(names, model, mu_zero=False):
     base = case[names[0]]["scene"]
     st = START[model]
-    data = {"drum": dict(base["drum"]), "material": {**base["material"], "friction": st["friction"]},
-            "fit": {"parameters": PARAMS[model], "max_iterations": 60},
+    data = {"drum": dict(base["drum"]), "material": {**base["material"], "friction": 0.0 if mu_zero else st["friction"]},
+            "fit": {"parameters": [p for p in PARAMS[model] if not (mu_zero and p == "friction")], "max_iterations": MAX_ITERATIONS},
             "experiment": [
                 {"name": n, "critical_speed_fraction": case[n]["scene"]["operation"]["critical_speed_fraction"],
                  "fill": case[n]["surf"]["fill"]["value"],
@@ -111,7 +122,35 @@ def calibration(names, model, length=None):
         data["model"] = {"azimuthal": model, model: {k: st[k] for k in ("end_wall_friction", "rheology_coefficient")}}
     return fitting.parse_calibration(data, base_dir=DEM)
 
-SYMBOL = {"rheology_coefficient": "chi", "end_wall_friction": "mu_w", "friction": "mu0", "granular_viscosity": "eta"}
+SYMBOL = {"flowing_layer": {"rheology_coefficient": "chi", "end_wall_friction": "mu_w", "friction": "mu0"},
+          "zik": {"granular_viscosity": "eta", "friction": "mu"}}  # Zik's friction is its mu, not a basal mu0
+
+def model_of(f):
+    return "zik" if "granular_viscosity" in f.parameters else "flowing_layer"
+
+def conv(f):
+    return "converged" if f.converged else f"NOT converged ({f.message}, {f.iterations} iterations)"
+
+def curve_chi2(x, az):  # chi^2 and residuals (m; + : DEM above) of the flowing_layer curve at inputs x, measured points az
+    lp = layer_profile(x)
+    r = np.asarray(jaxdrum.curve_distance(np.c_[az.x, az.y], np.c_[np.asarray(lp["x"]), np.asarray(lp["y"])]))
+    return float(np.sum((r / az.sigma) ** 2)), r
+
+def mu0_check(f, dmu=0.01):  # chi^2 at mu0 = dmu minus at mu0 = 0, (chi, mu_w) kept: > 0: mu0 = 0 is the constrained optimum
+    c0 = c1 = 0.0
+    for i, e in enumerate(f.calibration.experiments):
+        x = f.inputs(i)
+        c0 += curve_chi2(x, e.azimuthal)[0]
+        c1 += curve_chi2(x.replace(friction=dmu), e.azimuthal)[0]
+    return c0, c1 - c0
+
+def fit_case(names, model):
+    # Zik's mu that runs to its bound 0 leaves the polish without a converging step: fixed there and refitted
+    f = fitting.fit(calibration(names, model))
+    if model == "zik" and not f.converged and f["friction"] < 1e-6:
+        print(f"  zik {'+'.join(names)}: mu ran to its bound 0 ({f['friction']:.2g}; {conv(f)}): refitted with mu = 0 fixed")
+        f = fitting.fit(calibration(names, model, mu_zero=True))
+    return f
 
 def thirds(r):
     k = r.size // 3
@@ -119,11 +158,15 @@ def thirds(r):
 
 def report(f, label):
     out = f.as_dict()
+    sym = SYMBOL[model_of(f)]
     def pm(name, p):
         s = "not identifiable" if p["stderr"] is None else f"{p['stderr']:.3g}"
-        return f"{SYMBOL.get(name, name)} = {p['value']:.4g} +- {s}"
+        return f"{sym[name]} = {p['value']:.4g} +- {s}"
     print(f"{label}: " + ", ".join(pm(k, p) for k, p in out["parameters"].items())
-          + f"; chi2/dof = {out['chi2'] / out['dof']:.3g} (p = {out['chi2_p_value']:.3g}), errors scaled by {out['stderr_scale']:.3g}")
+          + f"; chi2/dof = {out['chi2'] / out['dof']:.3g} (p = {out['chi2_p_value']:.3g}), errors scaled by {out['stderr_scale']:.3g}; {conv(f)}")
+    if model_of(f) == "flowing_layer":
+        c0, dc = mu0_check(f)
+        print(f"    mu0 = 0 (fixed); chi2 recomputed from the curve {c0:.2f} (fit: {2 * f.loss:.2f}); at mu0 = 0.01, (chi, mu_w) kept: {dc:+.2f}")
     for i, e in enumerate(out["experiments"]):
         rms = e["rms_residual_by_profile"]["azimuthal"]["particle_diameters"]
         t = thirds(np.asarray(f.azimuthal_residuals[i]) / d)
@@ -137,7 +180,7 @@ fits = {"flowing_layer": {}, "zik": {}}
 t0 = time.process_time()
 for name in SPEEDS + LONG:
     for model in ("flowing_layer", "zik"):
-        fits[model][name] = fitting.fit(calibration([name], model))
+        fits[model][name] = fit_case([name], model)
         report(fits[model][name], f"{model:13s} {name}")
 print(f"({time.process_time() - t0:.0f} s of CPU for the single-case fits)")"""),
     code("""cols = len(SPEEDS + LONG)
@@ -174,19 +217,19 @@ fig.suptitle("DEM output (LAMMPS), not measurements: fitted surfaces (top) and r
 fig.tight_layout()"""),
     md("""## 2. One parameter set for every speed?
 
-A joint fit forces one (chi, mu_w, mu0) on every speed of the L = 6.7 d drum; the same for one Zik
+A joint fit forces one (chi, mu_w; mu0 = 0) on every speed of the L = 6.7 d drum; the same for one Zik
 (eta, mu). Its chi^2 against the sum of the separate fits' gives the test: with the stated sigmas,
-delta chi^2 is chi^2-distributed with q = (number of speeds - 1) x (parameters) degrees of freedom;
+delta chi^2 is chi^2-distributed with q = (parameters of the separate fits) - (parameters of the joint fit) degrees of freedom;
 since the sigmas are not exact (chi^2 / dof far from 1), the F form, which takes the variance from
 the separate fits' residuals, is printed as well (as in dem_validation.ipynb)."""),
     code("""joint = {}
 t0 = time.process_time()
 for model in ("flowing_layer", "zik"):
-    joint[model] = fitting.fit(calibration(SPEEDS, model))
+    joint[model] = fit_case(SPEEDS, model)
     report(joint[model], f"joint {model}")
     chi2_sep = sum(2 * fits[model][n].loss for n in SPEEDS)
     dof_sep = sum(fits[model][n].as_dict()["dof"] for n in SPEEDS)
-    q = len(PARAMS[model]) * (len(SPEEDS) - 1)
+    q = joint[model].as_dict()["dof"] - dof_sep  # parameters of the separate fits less the joint fit's
     inc = 2 * joint[model].loss - chi2_sep
     F = (inc / q) / (chi2_sep / dof_sep)
     print(f"  {model}: chi2 joint {2 * joint[model].loss:.2f} against {chi2_sep:.2f} for the separate fits; increase "
@@ -260,26 +303,41 @@ fig.suptitle("DEM output, not measurements: the flowing layer's thickness and ve
 fig.tight_layout()"""),
     md("""## 4. The longer drum: the end-wall term predicted, not fitted
 
-The L = 15 d case at 30 % of critical, predicted by the model with the parameters of the L = 6.7 d
-fit at the same speed (only L changes, and the case's own measured fill and solids fraction);
-the same prediction with L left at 6.7 d shows how much of the change the end-wall term carries."""),
+The L = 15 d case at 30 % of critical, **predicted** by the model with the parameters (chi, mu_w;
+mu0 = 0) of the L = 6.7 d fit at the same speed: only L changes, with the case's own measured fill
+and solids fraction. Its chi^2 is against the DEM cross-section's measured points (n points, no
+parameter fitted); the predicted layer thickness is set against the DEM's. The same prediction with
+L left at 6.7 d shows how much of the change the end-wall term carries. Then the case **fitted** on
+its own (section 1): does mu_w come out the same at the second L/d?"""),
     code("""PRED = {}
 if not LONG:
     print("the L = 15 d case was not run when this notebook was executed: the end-wall term is fitted here, not tested")
 for name in LONG:
-    src = "fill35_crit30" if "fill35_crit30" in fits["flowing_layer"] else SPEEDS[0]
+    src = "fill35_crit30"
     base = fits["flowing_layer"][src].inputs(0)
     e = fits["flowing_layer"][name].calibration.experiments[0]
-    pts = np.c_[e.azimuthal.x, e.azimuthal.y]
+    p = layer[name]
+    ok = np.isfinite(p.h) & np.isfinite(p.u_mean)
+    k_mid = int(np.nanargmin(np.abs(p.xi)))
     for label, length in (("L of the case", float(e.inputs.length)), ("L = 6.7 d (no end-wall change)", float(base.length))):
         x = base.replace(length=length, fill=float(e.inputs.fill), solids_fraction=float(e.inputs.solids_fraction))
+        chi2, r = curve_chi2(x, e.azimuthal)
         lp = layer_profile(x)
-        r = np.asarray(jaxdrum.curve_distance(pts, np.c_[np.asarray(lp["x"]), np.asarray(lp["y"])]))  # + : DEM above
-        chi2 = float(np.sum((r / e.azimuthal.sigma) ** 2))
-        PRED[(name, label)] = dict(rms=float(np.sqrt(np.mean(r**2)) / d), chi2n=chi2 / r.size, thirds=thirds(r / d))
-        print(f"{name} predicted from {src}'s fit, {label}: RMS residual {PRED[(name, label)]['rms']:.3f} d, "
-              f"chi2/n = {chi2 / r.size:.3g}, toe / middle / shoulder " + " / ".join(f"{v:+.2f}" for v in thirds(r / d)) + " d")
-    print(f"{name} fitted on its own: mu_w = {fits['flowing_layer'][name]['end_wall_friction']:.3g} against {fits['flowing_layer'][src]['end_wall_friction']:.3g} at L = 6.7 d")"""),
+        h = np.interp(p.x, np.asarray(lp["x"]), np.asarray(lp["h"]))
+        PRED[(name, label)] = row = dict(rms=float(np.sqrt(np.mean(r**2)) / d), chi2=chi2, n=r.size, p=float(stats.chi2.sf(chi2, r.size)),
+                                         thirds=thirds(r / d), h_model=h[k_mid] / d, h_dem=p.h[k_mid] / d,
+                                         ratio=float(np.mean(h[ok]) / np.mean(p.h[ok])))
+        print(f"{name} predicted from {src}'s fit, {label}: RMS residual {row['rms']:.3f} d, chi2 = {chi2:.1f} for n = {r.size} "
+              f"(chi2/n = {chi2 / r.size:.3g}, p = {row['p']:.3g}), toe / middle / shoulder " + " / ".join(f"{v:+.2f}" for v in row["thirds"]) + " d; "
+              f"layer at mid: model {row['h_model']:.2f} d, DEM {row['h_dem']:.2f} +- {p.sigma_h[k_mid] / d:.2f} d; mean h model/DEM {row['ratio']:.2f}")
+    fl, fs = fits["flowing_layer"][name], fits["flowing_layer"][src]
+    pw = {k: fr.as_dict()["parameters"]["end_wall_friction"] for k, fr in (("long", fl), ("short", fs))}
+    diff = pw["long"]["value"] - pw["short"]["value"]
+    sd = math.hypot(pw["long"]["stderr"], pw["short"]["stderr"])
+    pc = {k: fr.as_dict()["parameters"]["rheology_coefficient"] for k, fr in (("long", fl), ("short", fs))}
+    print(f"{name} fitted on its own: mu_w = {pw['long']['value']:.3g} +- {pw['long']['stderr']:.2g} against {pw['short']['value']:.3g} +- {pw['short']['stderr']:.2g} "
+          f"at L = 6.7 d (difference {diff:+.3g} +- {sd:.2g}, {abs(diff) / sd:.1f} sigma); chi = {pc['long']['value']:.3g} +- {pc['long']['stderr']:.2g} "
+          f"against {pc['short']['value']:.3g} +- {pc['short']['stderr']:.2g}; {conv(fl)}")"""),
     md("""## What the numbers say
 
 The cell below restates the numbers of the cells above in one place (computed, not copied)."""),
@@ -288,14 +346,18 @@ for name in SPEEDS + LONG:
     for model in ("flowing_layer", "zik"):
         f = fits[model][name]; o = f.as_dict()
         t = thirds(np.asarray(f.azimuthal_residuals[0]) / d)
-        pars = ", ".join(f"{SYMBOL[k]} = {p['value']:.3g} +- {'n/i' if p['stderr'] is None else format(p['stderr'], '.2g')}"
+        pars = ", ".join(f"{SYMBOL[model][k]} = {p['value']:.3g} +- {'n/i' if p['stderr'] is None else format(p['stderr'], '.2g')}"
                          for k, p in o["parameters"].items())
         print(f"  {name:18s} {model:13s} RMS {o['experiments'][0]['rms_residual_by_profile']['azimuthal']['particle_diameters']:.3f} d, "
-              f"chi2/dof {o['chi2'] / o['dof']:.3g}, thirds " + " / ".join(f"{v:+.2f}" for v in t) + f"; {pars}")
+              f"chi2/dof {o['chi2'] / o['dof']:.3g}, thirds " + " / ".join(f"{v:+.2f}" for v in t) + f"; {pars}; {'converged' if f.converged else 'NOT converged'}")
 for model in ("flowing_layer", "zik"):
     o = joint[model].as_dict()
-    print(f"  joint {model}: " + ", ".join(f"{SYMBOL[k]} = {p['value']:.3g} +- {'n/i' if p['stderr'] is None else format(p['stderr'], '.2g')}"
-                                         for k, p in o["parameters"].items()) + f", chi2/dof {o['chi2'] / o['dof']:.3g}")
+    print(f"  joint {model}: " + ", ".join(f"{SYMBOL[model][k]} = {p['value']:.3g} +- {'n/i' if p['stderr'] is None else format(p['stderr'], '.2g')}"
+                                         for k, p in o["parameters"].items()) + f", chi2/dof {o['chi2'] / o['dof']:.3g}; "
+          + ("converged" if joint[model].converged else "NOT converged"))
+for (name, label), row in PRED.items():
+    print(f"  predicted {name} ({label}): RMS {row['rms']:.3f} d, chi2/n {row['chi2'] / row['n']:.3g} (p = {row['p']:.3g}); "
+          f"h at mid model {row['h_model']:.2f} d, DEM {row['h_dem']:.2f} d; mean h model/DEM {row['ratio']:.2f}")
 for (name, label), row in LAYER_ROWS.items():
     print(f"  layer {name} ({label} fit): h at mid DEM {row['h_dem']:.2f} d, model {row['h_model']:.2f} d; mean h model/DEM {row['ratio']:.2f}; "
           f"u model/DEM {row['u_model'] / row['u_dem']:.2f}")
@@ -303,41 +365,62 @@ print("n/i: not identifiable (at a bound)")
 print(f"CPU time of this notebook: {time.process_time() - T_START:.0f} s")"""),
     md("""## Verdict, in plain words (DEM output, not measurements)
 
-Cases used: fill 0.35 at 30, 60 and 75 % of critical (L = 6.7 d). The 10 % and 45 % runs and the
-L = 15 d run had not finished when this notebook was executed (45 % and L = 15 d are committed
-since, not used here). Note that the 60 % run reached a fill of 0.467, the others 0.35: the
-"speeds" also differ in fill. In the printed Zik lines, "mu0" is Zik's friction mu.
+Cases used: fill 0.35 target at 30, 45, 60 and 75 % of critical (L = 6.7 d) and at 30 % with
+L = 15 d. The 10 % run had not finished when this notebook was executed: it is not used here, so the
+speed series starts at 30 %. The runs' measured fills differ (0.354 / 0.412 / 0.467 / 0.346 at
+30 / 45 / 60 / 75 %, 0.350 at L = 15 d): the "speeds" also differ in fill. mu0 is fixed at 0 in every
+`flowing_layer` fit (it ran to that bound whenever it was fitted; chi^2 rises by +0.02 to +3.6 when it
+is moved to 0.01, so 0 stays the constrained optimum), and Zik's mu ran to its bound 0 in every fit
+here, separate and joint, and was then fixed at 0. Every reported fit converged.
 
-* **The cross-section: `flowing_layer` fits better than Zik at every speed, but to a quarter of a
-  grain only at 30 %.** RMS residual 0.316 / 0.691 / 0.769 d at 30 / 60 / 75 % against Zik's
-  0.530 / 2.177 / 1.163 d; chi^2/dof 0.642 / 0.109 / 0.795 (not rejected) against Zik's 1.64
-  (p = 0.0099) / 1.36 / 4.93 (p = 4e-21). Residual pattern by thirds (toe / middle / shoulder):
-  none at 30 % (+0.05 / -0.08 / +0.07 d), the toe at 60 % (+0.89 / -0.13 / +0.34 d: the DEM lies
-  above the model at the toe; only the lower 60 % of that surface is measured, the shoulder is
-  continued), the middle at 75 % (+0.01 / +0.52 / +0.18 d).
-* **What the data identify.** chi = 2.68 +- 0.46 / 2.52 +- 0.53 / 2.83 +- 0.27 and mu_w = 0.585 +- 0.044
-  / 1.03 +- 0.14 / 0.688 +- 0.052 (errors at the stated sigmas; chi^2/dof < 1, so not scaled). mu0
-  runs to its bound 0 in every fit, as Zik's mu does at 30-75 %: not identifiable. A basal friction
-  of 0 is not physical (the grains' friction is 0.4): the model's slope at the shell is mu0, and the
-  fit uses it to make the DEM's flat foot at the toe.
-* **One parameter set does not serve every speed.** The joint fit, chi = 3.10 +- 0.24,
-  mu_w = 0.580 +- 0.023 (mu0 at 0), raises chi^2 from 52.7 to 96.5 (increase 43.8 for 6 parameters,
-  p = 8e-8; F = 12.6, p = 3e-10): rejected, driven by the 60 % case (RMS 1.14 d in the joint fit),
-  whose fill also differs. Zik does worse: one (eta, mu) raises chi^2 from 269.5 to 393.0 (increase
-  123.4 for 4, p = 1e-25) and is itself rejected (chi^2/dof 4.01).
-* **The layer it predicts is about twice the DEM's.** At the middle of the surface the DEM's layer
-  (depth of zero velocity along the surface) is 6.05 +- 0.25 / 6.73 +- 0.22 / 6.81 +- 0.22 d; the fitted
-  model's is 10.15 / 9.96 / 12.61 d, 1.84 / 1.55 / 2.03 times the DEM's on average over the
-  stations (chi^2_h / n of 210-680: rejected). Its depth-averaged velocity is 0.74 / 1.00 / 1.09 times
-  the DEM's particle-weighted mean over the layer. So the surface fit does not validate the layer's
-  mechanics: the model reaches the DEM's surface with a layer far too thick, which with
-  h = L (tan(theta) - mu0) / mu_w and mu0 = 0 is what the end-wall term alone sets.
-* **The end-wall term is not yet tested**: the L = 15 d case is committed but not used here.
+* **The cross-section: `flowing_layer` fits better than Zik in every case, to about a quarter of a
+  grain only at 30 %.** RMS residual 0.316 / 0.573 / 0.691 / 0.769 d at 30 / 45 / 60 / 75 % and
+  0.160 d at L = 15 d, against Zik's 0.530 / 0.896 / 2.177 / 1.163 / 0.327 d; chi^2/dof 0.624 / 1.50
+  / 0.104 / 0.773 / 0.162 (45 %: p = 0.027, not rejected at 1 %), against Zik's 1.59 / 4.83 / 1.30 /
+  4.80 / 0.58 (45 % and 75 %: p = 2e-20 and 1e-20, rejected). Residual pattern by thirds (toe / middle
+  / shoulder): none at 30 % (+0.05 / -0.08 / +0.07 d) and at L = 15 d (+0.02 / +0.01 / -0.02 d), a
+  small one in the middle at 45 % (+0.06 / +0.22 / +0.03 d), the toe at 60 % (+0.89 / -0.13 / +0.34 d:
+  the DEM above the model; only the lower 60 % of that surface is measured), the middle at 75 %
+  (+0.01 / +0.52 / +0.18 d).
+* **What the data identify** (errors scaled by sqrt(chi^2/dof) where it exceeds 1, i.e. by 1.23 at
+  45 %; elsewhere at the stated sigmas): chi = 2.68 +- 0.46 / 2.29 +- 0.26 / 2.52 +- 0.53 / 2.83 +- 0.27
+  and mu_w = 0.585 +- 0.044 / 0.734 +- 0.049 / 1.03 +- 0.14 / 0.688 +- 0.052 at 30 / 45 / 60 / 75 %.
+  chi agrees across the speeds within its errors (at most 1.5 sigma apart); mu_w does not (0.585 to
+  1.03, 2.3 sigma between 30 and 45 %, 3 sigma between 30 and 60 %, no monotonic trend with speed).
+  mu0 = 0 is not physical (the grains' friction is 0.4): the model's slope at the shell is mu0, and
+  the fit uses it to make the DEM's flat foot at the toe.
+* **One parameter set does not serve every speed.** The joint fit over 30-75 %, chi = 2.85 +- 0.19,
+  mu_w = 0.624 +- 0.022 (errors scaled by 1.11), raises chi^2 from 106.8 (separate fits) to 166.1: an
+  increase of 59.3 for 6 parameters, p = 6e-11 with the stated sigmas, F = 12.0, p = 1e-10 with the
+  variance from the residuals: rejected, mostly by the 60 % case (RMS 1.06 d in the joint fit; its
+  fill also differs). Zik does worse: one eta (mu = 0) raises chi^2 from 448.3 to 575.9 (increase 127.6
+  for 3 parameters, p = 2e-27) and the joint Zik fit is itself rejected (chi^2/dof 4.20).
+* **The layer it predicts is 1.6-2.5 times the DEM's.** At the middle of the surface the DEM's layer
+  (depth of zero velocity along the surface) is 6.05 +- 0.25 / 7.20 +- 0.22 / 6.73 +- 0.22 / 6.81 +- 0.22 d
+  at 30 / 45 / 60 / 75 % and 6.18 +- 0.26 d at L = 15 d; the fitted model's is 10.15 / 10.30 / 9.96 /
+  12.61 / 14.07 d, on average over the stations 1.84 / 1.57 / 1.55 / 2.03 / 2.47 times the DEM's
+  (chi^2_h / n of 210-870: rejected everywhere). Its depth-averaged velocity is 0.74 / 0.90 / 1.00 /
+  1.09 / 0.63 times the DEM's particle-weighted mean over the layer. The surface fit does not
+  validate the layer's mechanics.
+* **The end-wall test (L = 15 d) fails.** Predicted, not fitted, from the 30 % fit at L = 6.7 d
+  (only L, fill and solids fraction changed): RMS residual 1.456 d, chi^2 = 478 for 36 points
+  (chi^2/n = 13.3, p = 1e-78), residuals -1.66 / +0.17 / +1.72 d by thirds; with L left at 6.7 d the
+  prediction is better (RMS 1.124 d, chi^2/n = 6.99): the end-wall term at the short drum's mu_w
+  over-corrects, flipping the residual pattern (+1.18 / +0.30 / -1.29 d at L = 6.7 d). The predicted
+  layer at mid is 12.80 d against the DEM's 6.18 d (mean ratio 2.28). Fitted on its own the long drum
+  is described very well (RMS 0.160 d), but with mu_w = 0.753 +- 0.084 against 0.585 +- 0.044 at
+  L = 6.7 d (1.8 sigma apart) and chi = 4.79 +- 1.3 against 2.68 +- 0.46, and a layer of 14.07 d. The
+  DEM's layer is the same at both lengths (6.05 and 6.18 d), while the model's h = L c^(2/7) / mu_w
+  grows with L: in this DEM the layer thickness is not set by the end walls.
 
-The finding, plainly: adding end-wall friction and the layer's momentum is a real improvement on Zik
-for the shape of these cascading cross-sections (residual RMS down by 1.7-3x, no rejection), but the
-model does so with a zero basal friction, different mu_w at different speeds, and a flowing layer
-twice as thick as the DEM's: it is not yet the physics of this drum."""),
+The finding, plainly: adding end-wall friction and the layer's momentum improves on Zik for the
+shape of every one of these cascading cross-sections (residual RMS down by 1.5-3.2x, none rejected at
+1 %), but only with a zero basal friction, a different mu_w at each speed (one set rejected,
+p = 6e-11), a flowing layer about twice as thick as the DEM's, and an end-wall term that does not
+predict the longer drum (chi^2/n = 13 predicted; mu_w 1.8 sigma higher when fitted). It is a better
+curve-fitting family, not yet the physics of this drum. Left for issue 19: the 10 % case, the layer
+thickness and surface velocity fitted jointly with the cross-section (`layer_profile`), and a
+closure for h that does not scale with L."""),
 ]
 
 nb = nbf.v4.new_notebook()
