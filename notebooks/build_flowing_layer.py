@@ -365,13 +365,19 @@ print("n/i: not identifiable (at a bound)")
 print(f"CPU time of this notebook: {time.process_time() - T_START:.0f} s")"""),
     md("""## Verdict, in plain words (DEM output, not measurements)
 
-Cases used: fill 0.35 target at 30, 45, 60 and 75 % of critical (L = 6.7 d) and at 30 % with
-L = 15 d. The 10 % run had not finished when this notebook was executed: it is not used here, so the
-speed series starts at 30 %. The runs' measured fills differ (0.354 / 0.412 / 0.467 / 0.346 at
-30 / 45 / 60 / 75 %, 0.350 at L = 15 d): the "speeds" also differ in fill. mu0 is fixed at 0 in every
+Cases used: fill 0.35 target at 10, 30, 45, 60 and 75 % of critical (L = 6.7 d) and at 30 % with
+L = 15 d. The runs' measured fills differ (0.353 / 0.354 / 0.412 / 0.467 / 0.346 at
+10 / 30 / 45 / 60 / 75 %, 0.350 at L = 15 d): the "speeds" also differ in fill. mu0 is fixed at 0 in every
 `flowing_layer` fit (it ran to that bound whenever it was fitted; chi^2 rises by +0.02 to +3.6 when it
 is moved to 0.01, so 0 stays the constrained optimum), and Zik's mu ran to its bound 0 in every fit
-here, separate and joint, and was then fixed at 0. Every reported fit converged.
+at 30-75 %, separate and joint, and was then fixed at 0 (at 10 % it is free: 0.38 +- 0.11). Every
+reported fit converged.
+
+* **At 10 % of critical both models fit and the layer's parameters are not identified.** Zik: RMS
+  0.088 d, chi^2/dof 0.061, eta = 0.024 +- 0.011 and mu = 0.38 +- 0.11 (correlation -0.997);
+  `flowing_layer`: the same RMS 0.088 d, with chi running to 1e5 and mu_w to 0.009 along a valley of
+  constant chi mu_w^2.5 (not identifiable: the slow limit, where the surface is a local flux law and
+  the data fix only one combination).
 
 * **The cross-section: `flowing_layer` fits better than Zik in every case, to about a quarter of a
   grain only at 30 %.** RMS residual 0.316 / 0.573 / 0.691 / 0.769 d at 30 / 45 / 60 / 75 % and
@@ -389,14 +395,16 @@ here, separate and joint, and was then fixed at 0. Every reported fit converged.
   1.03, 2.3 sigma between 30 and 45 %, 3 sigma between 30 and 60 %, no monotonic trend with speed).
   mu0 = 0 is not physical (the grains' friction is 0.4): the model's slope at the shell is mu0, and
   the fit uses it to make the DEM's flat foot at the toe.
-* **One parameter set does not serve every speed.** The joint fit over 30-75 %, chi = 2.85 +- 0.19,
-  mu_w = 0.624 +- 0.022 (errors scaled by 1.11), raises chi^2 from 106.8 (separate fits) to 166.1: an
-  increase of 59.3 for 6 parameters, p = 6e-11 with the stated sigmas, F = 12.0, p = 1e-10 with the
-  variance from the residuals: rejected, mostly by the 60 % case (RMS 1.06 d in the joint fit; its
-  fill also differs). Zik does worse: one eta (mu = 0) raises chi^2 from 448.3 to 575.9 (increase 127.6
-  for 3 parameters, p = 2e-27) and the joint Zik fit is itself rejected (chi^2/dof 4.20).
+* **One parameter set does not serve every speed.** The joint fit over 10-75 %, chi = 3.03 +- 0.19,
+  mu_w = 0.593 +- 0.018 (errors scaled by 1.04; chi^2/dof 1.08, p = 0.23 on its own), raises chi^2
+  from 108.8 (separate fits) to 184.3: an increase of 75.5 for 8 parameters, p = 4e-13 with the stated
+  sigmas, F = 14.1, p = 2e-15 with the variance from the residuals: rejected, mostly by the 60 % case
+  (RMS 1.11 d in the joint fit; its fill also differs). Zik does worse: one (eta, mu) = (0.0130 +- 0.0011,
+  0.476 +- 0.025) raises chi^2 from 450.3 to 640.6 (increase 190.4 for 4 parameters, p = 4e-40) and the
+  joint Zik fit is itself rejected (chi^2/dof 3.75, p = 2e-55).
 * **The layer it predicts is 1.6-2.5 times the DEM's.** At the middle of the surface the DEM's layer
-  (depth of zero velocity along the surface) is 6.05 +- 0.25 / 7.20 +- 0.22 / 6.73 +- 0.22 / 6.81 +- 0.22 d
+  (depth of zero velocity along the surface) is 4.92 +- 0.27 d at 10 % (the joint fit's model: 7.68 d,
+  1.66x on average; the separate 10 % fit's is meaningless, its parameters unidentified), and 6.05 +- 0.25 / 7.20 +- 0.22 / 6.73 +- 0.22 / 6.81 +- 0.22 d
   at 30 / 45 / 60 / 75 % and 6.18 +- 0.26 d at L = 15 d; the fitted model's is 10.15 / 10.30 / 9.96 /
   12.61 / 14.07 d, on average over the stations 1.84 / 1.57 / 1.55 / 2.03 / 2.47 times the DEM's
   (chi^2_h / n of 210-870: rejected everywhere). Its depth-averaged velocity is 0.74 / 0.90 / 1.00 /
@@ -414,11 +422,11 @@ here, separate and joint, and was then fixed at 0. Every reported fit converged.
   grows with L: in this DEM the layer thickness is not set by the end walls.
 
 The finding, plainly: adding end-wall friction and the layer's momentum improves on Zik for the
-shape of every one of these cascading cross-sections (residual RMS down by 1.5-3.2x, none rejected at
-1 %), but only with a zero basal friction, a different mu_w at each speed (one set rejected,
-p = 6e-11), a flowing layer about twice as thick as the DEM's, and an end-wall term that does not
+shape of every one of these cascading cross-sections (residual RMS down by 1.5-3.2x at 30-75 %, none rejected at
+1 %), but only with a zero basal friction, a different mu_w at each speed (one set over 10-75 %
+rejected, p = 4e-13), a flowing layer about twice as thick as the DEM's, and an end-wall term that does not
 predict the longer drum (chi^2/n = 13 predicted; mu_w 1.8 sigma higher when fitted). It is a better
-curve-fitting family, not yet the physics of this drum. Left for issue 19: the 10 % case, the layer
+curve-fitting family, not yet the physics of this drum. Left for issue 19: the layer
 thickness and surface velocity fitted jointly with the cross-section (`layer_profile`), and a
 closure for h that does not scale with L."""),
 ]
