@@ -58,7 +58,8 @@ def measure_packing(dump: Path, scene, central_fraction: float = 0.5) -> tuple[d
 
 def extract_surfaces(dump: Path, scene, directory: Path, figures: bool = True) -> dict:
     """Extract the free surfaces of a DEM dump with the extraction API (``read_particle_data``,
-    ``extract_free_surface``, ``write_free_surface``) into ``directory``.
+    ``extract_free_surface``, ``write_free_surface``) into ``directory``; a dump with velocities
+    also gives the flowing layer (``extract_flowing_layer``, layer_profile.csv).
 
     Args:
         dump: a LAMMPS dump of the drum (text or gzip).
@@ -73,12 +74,14 @@ def extract_surfaces(dump: Path, scene, directory: Path, figures: bool = True) -
         InputError: the dump cannot be read or has no free surface.
     """
     from .._particles.extract import extract_free_surface
+    from .._particles.layer import dump_has_velocities, extract_flowing_layer
     from .._particles.readers import read_particle_data
     from .._particles.surface_output import write_free_surface_files
 
     data = read_particle_data(dump, kind="lammps")
     surf = extract_free_surface(data, scene, origin=DEM_ORIGIN)
-    files = write_free_surface_files(surf, directory, figures=figures)  # the caller stages `directory`
+    layer = extract_flowing_layer(dump, scene, surf) if dump_has_velocities(dump) else None
+    files = write_free_surface_files(surf, directory, figures=figures, layer=layer)  # the caller stages `directory`
     return {
         "files": files,
         "y_mid_m": surf.y_mid,

@@ -139,6 +139,25 @@ def _text(p: Path) -> str:
     return raw.decode("utf-8", errors="replace")
 
 
+def dump_has_velocities(path: str | os.PathLike) -> bool:
+    """True when ``path`` is a LAMMPS dump (text or gzip) whose first ``ITEM: ATOMS`` line names
+    ``vx vy vz`` (read up to that line only); False for any other file."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            gz = fh.read(2) == b"\x1f\x8b"
+        opener = gzip.open if gz else open
+        with opener(p, "rt", encoding="utf-8", errors="replace") as fh:
+            for i, line in enumerate(fh):
+                if line.startswith("ITEM: ATOMS"):
+                    return all(c in line.split() for c in ("vx", "vy", "vz"))
+                if i > 100_000:
+                    break
+    except (OSError, EOFError):
+        return False
+    return False
+
+
 _RENAME = {"x": "px", "y": "py", "z": "pz", "vx": "x", "vy": "y", "vz": "z"}
 
 

@@ -23,6 +23,20 @@ METHOD = (
 
 
 AXIAL_FEATURES_CSV = "axial_features.csv"
+#: the flowing layer along the surface (``extract_flowing_layer``), written when the dump has velocities
+LAYER_PROFILE_CSV = "layer_profile.csv"
+#: its columns: along-chord position, surface point, then each quantity with its total sigma (SI)
+LAYER_COLUMNS = (
+    "xi",
+    "x",
+    "y",
+    "h",
+    "sigma_h",
+    "u_surface",
+    "sigma_u_surface",
+    "u_mean",
+    "sigma_u_mean",
+)
 
 #: the columns of the profile CSVs after the coordinates; fits use ``sigma`` (the total)
 SIGMA_COLUMNS = ("sigma", "sigma_stat", "sigma_level", "sigma_grid")
@@ -167,21 +181,92 @@ def surface_dict(s: FreeSurface) -> dict:
     return out
 
 
-def write_free_surface(surface: FreeSurface, out_dir: str | os.PathLike, figures: bool = True) -> list[Path]:
+def layer_dict(layer) -> dict:
+    """The ``flowing_layer`` entry of surface.json: the file, its columns, the definitions of h and
+    the velocities, the method's settings and the sigmas' correlation terms."""
+
+    def part(k):
+        p = layer.sigma_parts[k]
+        rho = p["rho_lag1"]
+        return {
+            "rho_lag1": float(rho) if np.isfinite(rho) else None,
+            "n_points": int(p["n_points"]),
+            "n_eff": float(p["n_eff"]),
+            "inflation": float(p["inflation"]),
+        }
+
+    ok = np.isfinite(layer.h)
+    return {
+        "file": LAYER_PROFILE_CSV,
+        "columns": {
+            "xi": "m",
+            "x": "m",
+            "y": "m",
+            "h": "m",
+            "sigma_h": "m",
+            "u_surface": "m/s",
+            "sigma_u_surface": "m/s",
+            "u_mean": "m/s",
+            "sigma_u_mean": "m/s",
+        },
+        "definition": dict(layer.definition),
+        "xi": "position of the station along the chord joining the surface's ends (toe to shoulder), from the "
+        "chord's midpoint, positive towards the shoulder (m)",
+        "n_stations": int(len(layer.h)),
+        "n_stations_with_h": int(np.sum(ok)),
+        "n_frames": int(layer.n_frames),
+        "median_h_m": float(np.median(layer.h[ok])) if ok.any() else None,
+        "settings": dict(layer.settings),
+        "uncertainty": {k: part(k) for k in ("h", "u_surface", "u_mean")},
+        "sigma": "sqrt((1 + rho) / (1 - rho)) sqrt(sigma_stat^2 + sigma_bin^2): frames' standard error and the "
+        "bin-size systematic (bins 1.5 x larger; for h in quadrature with depth_bin / sqrt(12)), inflated for the "
+        "lag-1 autocorrelation rho between stations",
+    }
+
+
+def _write_layer(layer, directory: Path, prov: list[str]) -> None:
+    cols = [np.asarray(getattr(layer, k), float) for k in LAYER_COLUMNS]
+    d = layer.definition
+    st = layer.settings
+    _write_csv(
+        directory / LAYER_PROFILE_CSV,
+        list(LAYER_COLUMNS),
+        cols,
+        [
+            "flowing layer along the free surface, stations toe to shoulder (jaxdrum.extract_flowing_layer)",
+            f"h: layer thickness (m): {d['h']}",
+            f"u_surface: (m/s) {d['u_surface']}",
+            f"u_mean: depth-averaged velocity (m/s): {d['u_mean']}",
+            "xi: along-chord position of the station (m) from the midpoint of the chord joining the surface's ends, "
+            "positive towards the shoulder; x, y: the station's surface point (m, origin on the drum axis)",
+            "sigma_<q>: total standard deviation of q: sqrt((1 + rho) / (1 - rho)) sqrt(sigma_stat^2 + sigma_bin^2) "
+            "(frames' standard error, bin-size systematic; rho the lag-1 autocorrelation between stations)",
+            f"stations {st['station_width_m']:.4g} m wide, depth bins {st['depth_bin_m']:.4g} m, central z "
+            f"{st['central_z_m'][0]:.4g}..{st['central_z_m'][1]:.4g} m, {layer.n_frames} frames; nan: not measured there",
+            *prov,
+            'jaxdrum fit: [[experiment]] layer_profile = this file, fields = ["h"] (default) or ["h", "u_surface"]',
+        ],
+    )
+
+
+def write_free_surface(
+    surface: FreeSurface, out_dir: str | os.PathLike, figures: bool = True, layer=None
+) -> list[Path]:
     """Write azimuthal_profile.csv (x,y,sigma), axial_profile.csv (z,y,sigma; not for a photo),
     surface.json and (optionally) azimuthal.png / axial.png into ``out_dir``, whole or not at all
-    (for a long drum also axial_features.csv and axial_features.png).
+    (for a long drum also axial_features.csv and axial_features.png; with ``layer``, layer_profile.csv).
 
     Args:
         surface: from ``extract_free_surface``.
         out_dir: the output directory (replaced whole at the end).
         figures: write the figures too.
+        layer: the flowing layer (``extract_flowing_layer`` of a dump with velocities), or None.
 
     Returns:
         The paths written.
     """
     with atomic_output_dir(out_dir) as tmp:
-        names = write_free_surface_files(surface, tmp, figures, relative_to=out_dir)
+        names = write_free_surface_files(surface, tmp, figures, relative_to=out_dir, layer=layer)
     return [Path(out_dir) / n for n in names]
 
 
@@ -190,10 +275,12 @@ def write_free_surface_files(
     directory: str | os.PathLike,
     figures: bool = True,
     relative_to: str | os.PathLike | None = None,
+    layer=None,
 ) -> list[str]:
     """The files of ``write_free_surface`` written straight into an existing ``directory`` (for a
     caller that stages a larger output itself, as ``jaxdrum dem`` does); the data file is recorded
-    relative to ``relative_to`` (default: ``directory``). Returns the file names written."""
+    relative to ``relative_to`` (default: ``directory``); ``layer`` (a ``FlowingLayerProfile`` or
+    None) adds layer_profile.csv. Returns the file names written."""
     s = surface
     tmp = Path(directory)
     if s.source and os.path.isabs(s.source):  # record the data file relative to the outputs: no machine paths
@@ -260,8 +347,14 @@ def write_free_surface_files(
             ],
         )
         names.append(AXIAL_FEATURES_CSV)
+    info = surface_dict(s)
+    if layer is not None:
+        _write_layer(layer, tmp, prov)
+        names.append(LAYER_PROFILE_CSV)
+        info["files"]["layer_profile"] = LAYER_PROFILE_CSV
+        info["flowing_layer"] = layer_dict(layer)
     with open(tmp / "surface.json", "w") as fh:
-        json.dump(surface_dict(s), fh, indent=2)
+        json.dump(info, fh, indent=2)
     names.append("surface.json")
     if figures:
         figs = surface_figures(s)

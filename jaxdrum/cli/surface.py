@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
+
 #: tables a scene may carry besides the model's (DEM set-up, calibration), ignored here
 _EXTRA_TABLES = ("dem", "fit", "experiment", "surface")
 
@@ -16,6 +18,7 @@ def _cmd_surface(args) -> int:
         print("jaxdrum surface: needs scikit-image: pip install 'jaxdrum[surface]' (or scikit-image)", file=sys.stderr)
         return 1
     from .._particles.extract import extract_free_surface
+    from .._particles.layer import dump_has_velocities, extract_flowing_layer
     from .._particles.readers import read_particle_data
     from .._particles.surface_output import write_free_surface
     from .._scene.scene import load_scene
@@ -32,8 +35,13 @@ def _cmd_surface(args) -> int:
     surf = extract_free_surface(
         data, scene, clockwise=args.clockwise, central_fraction=args.central_fraction, origin=args.origin
     )
+    layer = None
+    if data.kind == "lammps" and dump_has_velocities(args.data):  # the flowing layer needs velocities
+        layer = extract_flowing_layer(
+            args.data, scene, surf, clockwise=args.clockwise, central_fraction=args.central_fraction
+        )
     t2 = time.perf_counter()
-    files = write_free_surface(surf, args.out, figures=not args.no_figures)
+    files = write_free_surface(surf, args.out, figures=not args.no_figures, layer=layer)
     if not args.quiet:
         cm = 100.0
         sg = surf.sigmas
@@ -51,6 +59,17 @@ def _cmd_surface(args) -> int:
                 f"{af.values['y_mid'].min() * cm:.3f}..{af.values['y_mid'].max() * cm:.3f} cm, angle "
                 f"{af.values['angle'].min():.1f}..{af.values['angle'].max():.1f} deg (axial_features.csv)"
             )
+        if layer is not None:
+            ok = np.isfinite(layer.h)
+            k = int(np.nanargmin(np.where(ok, np.abs(layer.xi), np.inf))) if ok.any() else None
+            mid = (
+                f"h = {layer.h[k] * cm:.3f} +- {layer.sigma_h[k] * cm:.3f} cm near the chord's middle"
+                if k is not None
+                else "no station with h"
+            )
+            print(f"flowing layer: {int(ok.sum())} of {len(layer.h)} stations, {mid} (layer_profile.csv)")
+        elif data.kind == "lammps":
+            print("flowing layer: the dump has no velocities (vx vy vz): no layer_profile.csv written")
         print(f"wrote {', '.join(str(f) for f in files)}  (read {t1 - t0:.2f} s, extract {t2 - t1:.2f} s)")
     return 0
 
