@@ -118,7 +118,7 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
     if not res.converged:
         warnings.insert(0, f"not converged: {res.message} after {res.lbfgs_iterations + res.lm_iterations} iterations")
     warnings += fit_warnings(unc)
-    residuals, az_residuals = _split_residuals(cal, r)
+    residuals, az_residuals, layer_residuals = _split_residuals(cal, r)
     bounded = lambda_bounds(cal, evaluate, data, res.u, ev.loss, unc, lam, dlnlam_du)
     for i in bounded["flat"]:
         se["Lambda"][i] = np.nan
@@ -160,6 +160,7 @@ def fit(calibration: Calibration, progress: bool | object = False, cluster=None)
         y_end_stderr=se["y_end"],
         residuals=residuals,
         azimuthal_residuals=az_residuals,
+        layer_residuals=layer_residuals,
         lambda_bounded={"parameter": bounded["fields"][0], "lower_factor": bounded["lower_factor"]}
         if bounded["warning"]
         else None,
@@ -204,18 +205,22 @@ def fit_warnings(unc: Uncertainty) -> list[str]:
 
 
 def _split_residuals(cal: Calibration, r: np.ndarray):
-    """Per-experiment residuals in metres from the masked residual vector r (axial block first,
-    then the cross-sections, each in experiment order): (axial, azimuthal) lists, None where an
-    experiment lacks that profile."""
-    axial, azim = [], []
+    """Per-experiment residuals in SI units from the masked residual vector r (axial block first,
+    then the cross-sections, then the layer profiles, each in experiment order): (axial, azimuthal,
+    layer) lists, None where an experiment lacks that profile; a layer's entry is
+    {field: model - measured (m or m/s)}."""
+    axial, azim, layer = [], [], []
     k = 0
-    for kind, out in (("profile", axial), ("azimuthal", azim)):
+    for kind, out in (("profile", axial), ("azimuthal", azim), ("layer", layer)):
         for e in cal.experiments:
             prof = getattr(e, kind)
             if prof is None:
                 out.append(None)
                 continue
             scale = prof.sigma if prof.sigma is not None else 1.0
-            out.append(np.asarray(r[k : k + prof.n]) * scale)
+            res = np.asarray(r[k : k + prof.n]) * scale
+            if kind == "layer":
+                res = {f: res[np.asarray(prof.field) == j] for j, f in enumerate(prof.fields)}
+            out.append(res)
             k += prof.n
-    return axial, azim
+    return axial, azim, layer

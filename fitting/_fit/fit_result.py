@@ -37,6 +37,8 @@ class FitResult:
             experiment without an axial profile.
         azimuthal_residuals: per experiment, the signed distance of each cross-section point from
             the fitted surface (m, positive above it, outside the bed); None without a cross-section.
+        layer_residuals: per experiment, {field: model - measured} at the layer profile's stations
+            (m for h, m/s for the velocities); None without a layer profile.
         loss: 0.5 sum r^2 at the end (r = (y_model - y) / sigma with sigma, in m without: then m^2).
         loss_history: loss after each iteration (the first entry is the start).
         converged, message: convergence of the optimiser (and every solve ok).
@@ -79,6 +81,7 @@ class FitResult:
     elapsed_s: float
     u: np.ndarray
     azimuthal_residuals: list = dataclasses.field(default_factory=list)
+    layer_residuals: list = dataclasses.field(default_factory=list)
     lambda_bounded: dict | None = None
     inflection_distance: np.ndarray | None = None
     tier: np.ndarray | None = None
@@ -148,6 +151,28 @@ class FitResult:
                 if res is not None:
                     v = float(np.sqrt(np.mean(res**2)))
                     rms[kind] = {"m": num(v), "particle_diameters": num(v / diameter)}
+            chi2_by = {}
+            for kind, prof in (("axial", e.profile), ("azimuthal", e.azimuthal)):
+                res = (
+                    self.residuals[i]
+                    if kind == "axial"
+                    else (self.azimuthal_residuals[i] if self.azimuthal_residuals else None)
+                )
+                if res is not None and prof.sigma is not None:
+                    chi2_by[kind] = {"chi2": num(np.sum((res / prof.sigma) ** 2)), "n": int(prof.n)}
+            lres = self.layer_residuals[i] if self.layer_residuals else None
+            layer_entry = None
+            if lres is not None:
+                layer_entry = {}
+                for f, res in lres.items():
+                    _, _, sg = e.layer.of(f)
+                    layer_entry[f] = {
+                        "rms": num(np.sqrt(np.mean(res**2))) if res.size else None,
+                        "unit": "m" if f == "h" else "m/s",
+                        "chi2": num(np.sum((res / sg) ** 2)),
+                        "n": int(res.size),
+                    }
+                    chi2_by[f"layer_{f}"] = {"chi2": layer_entry[f]["chi2"], "n": int(res.size)}
             chou = None
             if e.profile is not None:
                 z = e.profile.z
@@ -165,6 +190,11 @@ class FitResult:
                     "n_points": 0 if e.profile is None else e.profile.n,
                     "azimuthal_profile": None if e.azimuthal is None else e.azimuthal.source,
                     "n_azimuthal_points": 0 if e.azimuthal is None else e.azimuthal.n,
+                    "layer_profile": None if e.layer is None else e.layer.source,
+                    "layer_fields": None if e.layer is None else list(e.layer.fields),
+                    "n_layer_points": 0 if e.layer is None else e.layer.n,
+                    "layer_residual": layer_entry,
+                    "chi2_by_profile": chi2_by,
                     "speed": float(x.speed),
                     "critical_speed_fraction": e.critical_speed_fraction,
                     "fill": float(x.fill),

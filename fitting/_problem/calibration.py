@@ -15,7 +15,7 @@ import jaxdrum
 from jaxdrum import InputError, Inputs, SolverSettings
 
 from .parameters import canonical_parameter, to_unconstrained
-from .profiles import AzimuthalProfile, Profile
+from .profiles import AzimuthalProfile, LayerProfile, Profile
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,6 +29,7 @@ class Experiment:
             (then the speed follows R and g if those are fitted), else None.
         profile: the measured axial profile, or None.
         azimuthal: the measured cross-section, or None (at least one of the two is given).
+        layer: the measured flowing layer along the surface (``LayerProfile``), or None.
     """
 
     name: str
@@ -36,11 +37,12 @@ class Experiment:
     critical_speed_fraction: float | None
     profile: Profile | None
     azimuthal: AzimuthalProfile | None = None
+    layer: LayerProfile | None = None
 
     @property
     def profiles(self) -> tuple:
-        """The measured profiles of this experiment (axial first)."""
-        return tuple(p for p in (self.profile, self.azimuthal) if p is not None)
+        """The measured profiles of this experiment (axial first, then the cross-section and the layer)."""
+        return tuple(p for p in (self.profile, self.azimuthal, self.layer) if p is not None)
 
     @property
     def n_points(self) -> int:
@@ -101,6 +103,21 @@ class Calibration:
     @property
     def has_azimuthal(self) -> bool:
         return any(e.azimuthal is not None for e in self.experiments)
+
+    @property
+    def has_layer(self) -> bool:
+        return any(e.layer is not None for e in self.experiments)
+
+    def with_layer(self, values) -> Calibration:
+        """The same calibration with new layer values (``LayerProfile.value`` order, SI) for each
+        experiment (None for an experiment without a layer profile); in every pair of a comparison too."""
+        values = list(values)
+        exps = tuple(
+            e if v is None else dataclasses.replace(e, layer=e.layer.with_values(v))
+            for e, v in zip(self.experiments, values, strict=True)
+        )
+        comparison = tuple(c.with_layer(values) for c in self.comparison)
+        return dataclasses.replace(self, experiments=exps, comparison=comparison)
 
     def with_profiles(self, ys) -> Calibration:
         """The same calibration with new heights y (m) for each experiment's axial points (None

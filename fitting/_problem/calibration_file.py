@@ -26,6 +26,8 @@ include_continued = true      # optional: fit the points marked continued (to th
 plane = "end_wall"            # optional: the cross-section is the end-wall surface (a photo), or "mid"
 # axial_features = "axial_features.csv"  # instead of profile: a long drum's per-slab features
 # axial_feature = "y_mid"                  # (jaxdrum surface); y_mid + R fitted as the height along z
+# layer_profile = "layer_profile.csv"      # flowing_layer / taberlet only: the DEM's flowing layer
+# fields = ["h", "u_surface"]              # (jaxdrum surface) fitted with the model's; default ["h"]
 ```
 
 The surface models are the scene's (``[model] azimuthal = "rajchenbach"``, ``axial = "end_wall"``,

@@ -347,3 +347,138 @@ def check_azimuthal_profile(profile: AzimuthalProfile, radius: float, n_paramete
             f"{src}: the bed rises to the left (the middle half of the points, in x, slopes at {math.degrees(math.atan(slope)):.1f} deg): "
             "the model's bed rises to the right (shoulder at x > 0); give mirror = true in its [[experiment]] to flip x -> -x"
         )
+
+
+#: the quantities of a layer profile (``jaxdrum surface``'s layer_profile.csv) a fit may compare
+#: with the model's layer (``jaxdrum.layer_profile``), each with its sigma column ``sigma_<field>``
+#: and its unit: the layer thickness h (m), the top layer's velocity u_surface and the depth-averaged
+#: velocity u_mean (m/s)
+LAYER_FIELDS = {"h": "m", "u_surface": "m/s", "u_mean": "m/s"}
+#: the fields fitted when the experiment does not say (``fields = [...]``)
+DEFAULT_LAYER_FIELDS = ("h",)
+
+
+@dataclasses.dataclass(frozen=True)
+class LayerProfile:
+    """A measured flowing layer along the surface, the selected quantities flattened station by
+    station (field by field: all stations of ``fields[0]`` first).
+
+    Attributes:
+        xi: (n,) along-chord position of each value's station (m, from the midpoint of the chord
+            joining the surface's ends, positive towards the shoulder).
+        field: (n,) index into ``fields`` of each value.
+        value: (n,) the measured values (m for h, m/s for the velocities).
+        sigma: (n,) their standard deviations (same units), > 0.
+        fields: the quantities fitted (keys of ``LAYER_FIELDS``).
+        source: the file it was read from (None when built in memory).
+        lines: the file line of each value (1-based), for messages.
+    """
+
+    xi: np.ndarray
+    field: np.ndarray
+    value: np.ndarray
+    sigma: np.ndarray
+    fields: tuple[str, ...] = DEFAULT_LAYER_FIELDS
+    source: str | None = None
+    lines: tuple[int, ...] | None = None
+
+    @property
+    def n(self) -> int:
+        return int(self.xi.shape[0])
+
+    def of(self, name: str):
+        """(xi, value, sigma) of one fitted field."""
+        k = np.asarray(self.field) == self.fields.index(name)
+        return self.xi[k], self.value[k], self.sigma[k]
+
+    def with_values(self, value) -> LayerProfile:
+        """The same stations with new values (e.g. another noise realisation)."""
+        return dataclasses.replace(self, value=np.asarray(value, np.float64).copy())
+
+
+def read_layer_profile(path: str | os.PathLike, fields=DEFAULT_LAYER_FIELDS) -> LayerProfile:
+    """Read a layer-profile CSV (``jaxdrum surface``'s layer_profile.csv: ``#`` comments, a header
+    naming xi and, for each of ``fields``, the column and its ``sigma_<field>``; SI units) and keep
+    the stations where a field and its sigma are both finite (``nan`` marks a station where the
+    extraction found no value). Raises ``ProfileError`` naming file and line."""
+    p = Path(path)
+    fields = tuple(fields)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProfileError(f"{p}: layer profile file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ProfileError(f"{p}: cannot read the layer profile ({getattr(err, 'strerror', None) or err})") from None
+    rows = [
+        (i, ln) for i, ln in enumerate(text.splitlines(), start=1) if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    need = ("xi", *(c for f in fields for c in (f, f"sigma_{f}")))
+    if not rows:
+        raise ProfileError(f"{p}: empty layer profile: no header line (expected columns {', '.join(need)})")
+    hline, header = rows[0][0], [c.strip() for c in next(csv.reader([rows[0][1]]))]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise ProfileError(
+            f"{_where(p, hline)}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; a layer profile "
+            f"needs xi (m) and, for each fitted field, the field and sigma_<field> (SI units), got {', '.join(header)}"
+        )
+    j = {c: header.index(c) for c in need}
+    xi, fld, val, sig, where = [], [], [], [], []
+    table = []
+    for lineno, ln in rows[1:]:
+        cells = [c.strip() for c in next(csv.reader([ln]))]
+        if len(cells) != len(header):
+            raise ProfileError(
+                f"{_where(p, lineno)}: expected {len(header)} cells ({', '.join(header)}), got {len(cells)}"
+            )
+        vals = {}
+        for c in need:
+            t = cells[j[c]]
+            if t.lower() == "nan" and c != "xi":
+                vals[c] = math.nan
+                continue
+            vals[c] = _parse_float(t, p, lineno, c)
+            if c.startswith("sigma_") and not vals[c] > 0:
+                raise ProfileError(f"{_where(p, lineno)}: {c} = {vals[c]!r}: must be > 0 (or nan: not measured)")
+        table.append((lineno, vals))
+    for k, f in enumerate(fields):
+        for lineno, vals in table:
+            if math.isfinite(vals[f]) and math.isfinite(vals[f"sigma_{f}"]):
+                xi.append(vals["xi"])
+                fld.append(k)
+                val.append(vals[f])
+                sig.append(vals[f"sigma_{f}"])
+                where.append(lineno)
+    return LayerProfile(
+        xi=np.asarray(xi, np.float64),
+        field=np.asarray(fld, np.int32),
+        value=np.asarray(val, np.float64),
+        sigma=np.asarray(sig, np.float64),
+        fields=fields,
+        source=str(p),
+        lines=tuple(where),
+    )
+
+
+def check_layer_profile(layer: LayerProfile, radius: float, n_parameters: int) -> None:
+    """Range checks of a layer profile against its drum: every station on the chord, |xi| < R (m),
+    h (m) between 0 and 2 R, at least as many values as fitted parameters. Raises ``InputError``."""
+    src = layer.source or "layer profile"
+    lines = layer.lines or tuple(range(1, layer.n + 1))
+    if layer.n < max(n_parameters, 1):
+        raise ProfileError(
+            f"{src}: {layer.n} finite value{'s' if layer.n != 1 else ''} of {', '.join(layer.fields)}, fewer than the "
+            f"{n_parameters} fitted parameter{'s' if n_parameters != 1 else ''}"
+        )
+    for i in range(layer.n):
+        xi = float(layer.xi[i])
+        if abs(xi) >= radius:
+            raise ProfileError(
+                f"{_where(src, lines[i])}: xi = {xi!r} m is off the chord: |xi| must be < R = {radius:g} m "
+                "(along-chord position in metres from the chord's midpoint)"
+            )
+        f = layer.fields[int(layer.field[i])]
+        if f == "h" and not 0.0 <= float(layer.value[i]) <= 2.0 * radius:
+            raise ProfileError(
+                f"{_where(src, lines[i])}: h = {float(layer.value[i])!r} m: valid range is [0, 2 R = {2 * radius:g} m] (metres)"
+            )

@@ -4,7 +4,9 @@ Everything outside ``[fit]``, ``[compute]`` and ``[[experiment]]`` is the base s
 experiments; each experiment overrides the keys it names. The values of the fitted parameters in
 the base scene are the starting guesses; a fitted parameter is shared by every experiment, so no
 experiment may set it. An experiment gives an axial ``profile`` (or a long drum's
-``axial_features``), an ``azimuthal_profile`` (a cross-section), or both.
+``axial_features``), an ``azimuthal_profile`` (a cross-section), or both, and, for a model with a
+flowing layer (``flowing_layer``, ``taberlet``), a ``layer_profile`` (``jaxdrum surface``'s
+layer_profile.csv) whose ``fields`` (default ``["h"]``) are fitted with the model's layer.
 
 A cross-section whose bed rises to the left is refused (the model's rises to the right) unless
 ``mirror = true``. Points a ``continued`` column marks (``jaxdrum surface`` continues each end of
@@ -34,13 +36,18 @@ from .fit_table import parse_ensembles, parse_fit_compute, parse_fit_table
 from .model_pairs import check_model_parameters
 from .parameters import to_unconstrained
 from .profiles import (
+    DEFAULT_LAYER_FIELDS,
+    LAYER_FIELDS,
     AzimuthalProfile,
+    LayerProfile,
     Profile,
     ProfileWarning,
     check_azimuthal_profile,
+    check_layer_profile,
     check_profile,
     read_axial_feature,
     read_azimuthal_profile,
+    read_layer_profile,
     read_profile,
 )
 
@@ -53,13 +60,25 @@ CROSS_SECTION_KEYS = ("include_continued", "plane", "mirror")
 #: ``axial_features = "axial_features.csv"``, ``axial_feature = "y_mid"`` (the default; fitted as the height
 #: y_mid + R along z, ``profiles.read_axial_feature``)
 AXIAL_FEATURE_KEYS = ("axial_features", "axial_feature")
+#: the flowing layer along the surface (``jaxdrum surface``'s layer_profile.csv), fitted with the model's
+#: layer (``jaxdrum.layer_profile``; models with a layer only): ``layer_profile = "layer_profile.csv"``,
+#: ``fields = ["h", "u_surface"]`` (default ``["h"]``; ``profiles.LAYER_FIELDS``)
+LAYER_KEYS = ("layer_profile", "fields")
 EXPERIMENT_KEYS = (
     "profile",
     "azimuthal_profile",
     "name",
     *CROSS_SECTION_KEYS,
     *AXIAL_FEATURE_KEYS,
+    *LAYER_KEYS,
 ) + tuple(EXPERIMENT_INPUT_KEYS)
+
+
+def layer_models() -> tuple[str, ...]:
+    """The azimuthal models that predict a flowing layer (those with a ``profile``: ``jaxdrum.layer_profile``)."""
+    return tuple(n for n, cls in jaxdrum.AZIMUTHAL_MODELS.items() if hasattr(cls, "profile"))
+
+
 _SPEED_KEYS = ("speed", "critical_speed_fraction")
 
 
@@ -144,11 +163,12 @@ def parse_single_pair(data: dict, *, base_dir: str | os.PathLike = ".", source: 
                 raise InputError(f"{where}.axial_features = {table['axial_features']!r}: must be a file name")
         elif "axial_feature" in table:
             raise InputError(f'{where}.axial_feature: applies to axial_features = "axial_features.csv", not given')
-        if "profile" not in table and "azimuthal_profile" not in table and "axial_features" not in table:
+        if not any(k in table for k in ("profile", "azimuthal_profile", "axial_features", "layer_profile")):
             raise InputError(
                 f'{where}.profile: missing; give the measured axial profile CSV, e.g. profile = "exp{i}.csv", '
                 f'and/or a cross-section, azimuthal_profile = "xs{i}.csv"'
             )
+        layer_fields = _layer_fields(table, where, models)
         prof = table.get("profile")
         if prof is not None and not isinstance(prof, (str, Profile)):
             raise InputError(f"{where}.profile = {prof!r}: must be a file name (relative to the calibration file)")
@@ -157,7 +177,8 @@ def parse_single_pair(data: dict, *, base_dir: str | os.PathLike = ".", source: 
             raise InputError(
                 f"{where}.azimuthal_profile = {az!r}: must be a file name (relative to the calibration file)"
             )
-        name = _experiment_name(i, table, prof if prof is not None else az)
+        lay = table.get("layer_profile")
+        name = _experiment_name(i, table, prof if prof is not None else az if az is not None else lay)
         if name in names:
             raise InputError(
                 f"{where}.name = {name!r}: repeats the name of experiment[{names[name]}]; give each experiment its own name"
@@ -203,8 +224,18 @@ def parse_single_pair(data: dict, *, base_dir: str | os.PathLike = ".", source: 
         azimuthal = _cross_section(azimuthal, table, where, name)
         if azimuthal is not None:
             check_azimuthal_profile(azimuthal, float(inputs.radius), len(fields))
+        layer = None
+        if lay is not None:
+            layer = (
+                lay
+                if isinstance(lay, LayerProfile)
+                else _load(lay, base_dir, lambda q: read_layer_profile(q, layer_fields))
+            )
+            check_layer_profile(layer, float(inputs.radius), len(fields))
         experiments.append(
-            Experiment(name, inputs, None if "speed" in fields or frac is None else float(frac), profile, azimuthal)
+            Experiment(
+                name, inputs, None if "speed" in fields or frac is None else float(frac), profile, azimuthal, layer
+            )
         )
     weighted = [all(p.sigma is not None for p in e.profiles) for e in experiments]
     partly = [e.name for e in experiments if len({p.sigma is None for p in e.profiles}) > 1]
@@ -224,9 +255,44 @@ def parse_single_pair(data: dict, *, base_dir: str | os.PathLike = ".", source: 
             f"{n_total} data points in all: need more than the {len(fields)} fitted parameters to estimate the noise level (or give a sigma column)"
         )
     ensembles = parse_ensembles(scene.extra["fit"], fields, start)
+    if ensembles.get("bootstrap") and any(e.layer is not None for e in experiments):
+        raise InputError(
+            f"fit.bootstrap = {ensembles['bootstrap']}: not available with a layer_profile experiment (the resampling "
+            "of layer residuals is not implemented); remove bootstrap or the layer_profile"
+        )
     return Calibration(
         fields, start, tuple(experiments), scene.settings, max_it, source, models, compute=compute, **ensembles
     )
+
+
+def _layer_fields(table: dict, where: str, models) -> tuple[str, ...]:
+    """The experiment's ``fields`` (default ``DEFAULT_LAYER_FIELDS``), checked, and a model with a layer."""
+    if "fields" in table and "layer_profile" not in table:
+        raise InputError(f'{where}.fields: applies to layer_profile = "layer_profile.csv", not given')
+    if "layer_profile" not in table:
+        return ()
+    lay = table["layer_profile"]
+    if not isinstance(lay, (str, LayerProfile)):
+        raise InputError(f"{where}.layer_profile = {lay!r}: must be a file name (relative to the calibration file)")
+    have = layer_models()
+    if models.azimuthal.name not in have:
+        raise InputError(
+            f"{where}.layer_profile: the azimuthal model {models.azimuthal.name!r} has no flowing layer to compare with; "
+            f"models with a layer: {', '.join(have)} ([model] azimuthal = {have[0]!r})"
+        )
+    f = table.get("fields", list(DEFAULT_LAYER_FIELDS))
+    if isinstance(f, str):
+        f = [f]
+    if not isinstance(f, list) or not f or not all(isinstance(v, str) for v in f):
+        raise InputError(f"{where}.fields = {f!r}: must be a list of {', '.join(LAYER_FIELDS)}")
+    for v in f:
+        if v not in LAYER_FIELDS:
+            raise InputError(
+                f"{where}.fields: {v!r} is not a layer quantity{did_you_mean(v, tuple(LAYER_FIELDS))}; valid: {', '.join(LAYER_FIELDS)}"
+            )
+    if len(set(f)) != len(f):
+        raise InputError(f"{where}.fields = {f!r}: names a field twice")
+    return tuple(f)
 
 
 def _cross_section(az, table: dict, where: str, name: str):
