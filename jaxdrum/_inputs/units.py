@@ -48,6 +48,11 @@ OUTPUT_UNITS: dict[str, str] = {
     "y_center": "m",
     "y_c": "m",
     "alpha_z": "1/m",
+    # the layer group of a model with a flowing layer (jaxdrum._simulate.simulator.layer_group)
+    "half_chord": "m",
+    "h_max": "m",
+    **{f"h_{k}": "m" for k in range(9)},
+    **{f"u_{k}": "m/s" for k in range(9)},
 }
 
 

@@ -19,6 +19,37 @@ from .registry import Models
 
 EFFECTS = ("azimuthal", "axial", "chou_lee")
 SENSITIVITY_OUTPUTS = ("y_mid", "y_end", "V_disp", "alpha_z")
+#: the stations of the ``layer`` outputs (models with a flowing layer: ``flowing_layer``, ``taberlet``):
+#: station k at xi = LAYER_STATIONS[k] * half_chord along the chord joining the surface's ends
+#: (from its midpoint, positive towards the shoulder), from the toe side (k = 0) to the shoulder side
+LAYER_STATIONS = (-0.8, -0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 0.6, 0.8)
+#: samples of the model's layer along the surface, interpolated at the stations (odd)
+LAYER_SAMPLES = 201
+
+
+def has_layer(model) -> bool:
+    """True for an azimuthal model that predicts a flowing layer (it has ``profile``: ``jaxdrum.layer_profile``)."""
+    return hasattr(model, "profile")
+
+
+def layer_group(inputs: Inputs, surf, settings: SolverSettings, model) -> dict:
+    """The ``layer`` outputs of a solved surface ``surf`` (metres) of a model with a flowing layer:
+    half_chord (m, half the length of the chord joining the surface's ends on the shell), h_max
+    (m, the thickest layer along the surface), and at each of ``LAYER_STATIONS`` the layer
+    thickness h_k (m, normal to the surface) and depth-averaged velocity u_k (m/s, downslope), the
+    model's profile (``model.profile``, as ``jaxdrum.layer_profile``) interpolated linearly along
+    the chord."""
+    TRACE_COUNTS["layer"] += 1
+    lp = model.profile(surf.inflection_distance / inputs.radius, inputs, surf.fallback, LAYER_SAMPLES, settings)
+    P = jnp.stack([lp["x"], lp["y"]], axis=-1)
+    c = P[-1] - P[0]
+    half = 0.5 * jnp.linalg.norm(c)
+    xm = (P - 0.5 * (P[0] + P[-1])) @ (c / (2.0 * half))
+    out = {"half_chord": half, "h_max": jnp.max(lp["h"])}
+    for name, key in (("h", "h"), ("u", "u")):
+        vals = jnp.interp(jnp.asarray(LAYER_STATIONS) * half, xm, lp[key])
+        out.update({f"{name}_{k}": vals[k] for k in range(len(LAYER_STATIONS))})
+    return out
 
 
 def normalise_effects(effects: Iterable[str]) -> tuple[str, ...]:
@@ -105,7 +136,10 @@ def simulate(
         requested groups: ``azimuthal`` {y_mid, x_mid, y_end, x_end, x_start, y_start (m), fill (-,
         re-evaluated on the returned curve), fill_residual (-, fill minus the requested fill),
         inflection_distance (m), newton_steps, solver_tier (fallback tier that solved the case: 0, 1 or 2), solver_error (m,
-        the solve's error estimate)}, ``axial`` {V_disp, y_center (m)}, ``chou_lee`` {y_c (m), alpha_z (1/m)}, and if
+        the solve's error estimate)}, ``axial`` {V_disp, y_center (m)}, ``chou_lee`` {y_c (m), alpha_z (1/m)},
+        for a model with a flowing layer (``flowing_layer``, ``taberlet``) with ``azimuthal`` also
+        ``layer`` {half_chord, h_max (m), h_0 .. h_8 (m), u_0 .. u_8 (m/s): ``layer_group`` at
+        ``LAYER_STATIONS``}, and if
         asked ``sensitivities`` {output: {input: d output / d input (SI)}} and ``elasticities``
         {output: {input: d ln output / d ln input (-)}}.
     """
@@ -133,6 +167,8 @@ def simulate(
             "solver_tier": surf.fallback,
             "solver_error": surf.error,
         }
+        if has_layer(models.azimuthal):  # only for a model with a layer
+            result["layer"] = layer_group(inputs, surf, settings, models.azimuthal)
     for group in ("axial", "chou_lee"):
         if group in effects:
             result[group] = out[group]
