@@ -30,13 +30,38 @@ def plot_experiment(result, i: int, fig=None):
     """Figure of experiment i (0-based) of a ``FitResult``: for each of its profiles (axial,
     cross-section, side by side) the data over the fit (top) and the residuals (bottom)."""
     e = result.calibration.experiments[i]
-    kinds = [k for k, p in (("axial", e.profile), ("azimuthal", e.azimuthal)) if p is not None]
+    kinds = [
+        k
+        for k, p in (("axial", e.profile), ("azimuthal", e.azimuthal), ("layer", getattr(e, "layer", None)))
+        if p is not None
+    ]
     fig = fig or plt.figure(figsize=(6.4 * len(kinds), 5.2))
     axes = fig.subplots(2, len(kinds), squeeze=False, gridspec_kw={"height_ratios": [3, 1]})
+    plot = {"axial": _plot_axial, "azimuthal": _plot_azimuthal, "layer": _plot_layer}
     for c, kind in enumerate(kinds):
-        (_plot_axial if kind == "axial" else _plot_azimuthal)(result, i, axes[0, c], axes[1, c])
+        plot[kind](result, i, axes[0, c], axes[1, c])
     fig.tight_layout()
     return fig
+
+
+def _plot_layer(result, i: int, ax, axr):
+    """Layer profile: each fitted field against the along-chord position (cm), data with sigma and
+    the fitted model (data + residual) at the stations; residuals over sigma below."""
+    e = result.calibration.experiments[i]
+    lay = e.layer
+    res = result.layer_residuals[i]
+    for j, f in enumerate(lay.fields):
+        xi, v, sg = lay.of(f)
+        scale, unit = (100.0, "cm") if f == "h" else (1.0, "m/s")
+        mk = "os^"[j % 3]
+        ax.errorbar(xi * 100, v * scale, yerr=sg * scale, fmt=mk, ms=3, lw=0.6, label=f"{f} ({unit}), data")
+        ax.plot(xi * 100, (v + res[f]) * scale, "-", lw=1.4, label=f"{f}, model")
+        axr.plot(xi * 100, res[f] / sg, mk, ms=3, label=f)
+    axr.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_title(_title(result, i) + " (layer)", fontsize=9)
+    ax.legend(fontsize=7)
+    axr.set_xlabel("position along the chord xi (cm)")
+    axr.set_ylabel("(model - data) / sigma")
 
 
 def _plot_azimuthal(result, i: int, ax, axr):

@@ -170,3 +170,13 @@ def test_a_malformed_layer_csv_is_refused(files, tmp_path, text, where):
 def test_fields_are_checked(files):
     with pytest.raises(InputError, match=r"fields: 'u_top' is not a layer quantity"):
         fitting.parse_calibration(_data(files, fields=["h", "u_top"]), base_dir=files)
+
+
+def test_write_fit_writes_the_layer_figure_and_fit_json(joint, tmp_path):
+    import json
+
+    files = fitting.write_fit(joint, tmp_path / "out")
+    names = {p.name for p in files}
+    assert "fit.json" in names and any(n.endswith(".png") for n in names)
+    e = json.loads((tmp_path / "out" / "fit.json").read_text())["experiments"][0]
+    assert e["layer_profile"].endswith("layer.csv") and e["layer_residual"]["h"]["n"] == 17

@@ -160,7 +160,7 @@ def test_only_requested_effects_are_traced(table1):
     out = fn(table1)
     after = dict(_TRACE_COUNTS)
     assert after.get("azimuthal", 0) == before.get("azimuthal", 0) + 1
-    for stage in ("axial", "chou_lee", "sensitivities"):
+    for stage in ("axial", "chou_lee", "sensitivities", "layer"):  # layer: Zik has no flowing layer
         assert after.get(stage, 0) == before.get(stage, 0), f"{stage} was traced for an azimuthal-only scene"
     assert set(out) == {"Lambda", "omega", "froude", "status", "azimuthal"}
     # and its jaxpr holds no linear solve of the Chou-Lee fit nor any Jacobian

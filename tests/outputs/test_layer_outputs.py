@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -46,6 +47,11 @@ def run(tmp_path_factory):
     return out
 
 
+@jax.jit
+def _layer_fn(x):
+    return {k: v for k, v in jaxdrum.layer_profile(x, n_points=801).items() if k != "surface"}
+
+
 def _reference(frac):
     x = jaxdrum.Inputs(
         radius=R,
@@ -57,7 +63,7 @@ def _reference(frac):
         rheology_coefficient=2.7,
         speed=float(jaxdrum.speed_from_fraction(frac, R, jaxdrum.GRAVITY)),
     )
-    lp = {k: np.asarray(v) for k, v in jaxdrum.layer_profile(x.as_arrays(), n_points=801).items() if k != "surface"}
+    lp = {k: np.asarray(v) for k, v in _layer_fn(x.as_arrays()).items()}
     P = np.c_[lp["x"], lp["y"]]
     c = P[-1] - P[0]
     half = 0.5 * np.hypot(*c)
