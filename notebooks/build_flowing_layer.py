@@ -338,6 +338,114 @@ for name in LONG:
     print(f"{name} fitted on its own: mu_w = {pw['long']['value']:.3g} +- {pw['long']['stderr']:.2g} against {pw['short']['value']:.3g} +- {pw['short']['stderr']:.2g} "
           f"at L = 6.7 d (difference {diff:+.3g} +- {sd:.2g}, {abs(diff) / sd:.1f} sigma); chi = {pc['long']['value']:.3g} +- {pc['long']['stderr']:.2g} "
           f"against {pc['short']['value']:.3g} +- {pc['short']['stderr']:.2g}; {conv(fl)}")"""),
+    md("""## 5. The layer fitted with the surface: cross-section + layer profile
+
+`jaxdrum surface` writes the DEM's layer along the surface as `layer_profile.csv` (along-chord
+position xi, h, the top layer's velocity and the depth average, each with its sigma), and
+`jaxdrum fit` fits it jointly with the cross-section: `[[experiment]] layer_profile =
+"layer_profile.csv"`, `fields = ["h"]` (the model's h at the measured stations, interpolated along
+the chord of the model's own surface). One fit per case, (chi, mu_w) from the surface-only fit's
+values, mu0 = 0 fixed as above. The question: does fitting the DEM's layer thickness force
+parameters that still describe the surface? Each part's chi^2 / n is printed (n its points; the
+fit's chi^2 / dof is over both parts), with the cross-section's RMS residual against the
+surface-only fit's."""),
+    code("""def calibration_layer(name, start, fields=("h",)):
+    base = case[name]["scene"]
+    data = {"drum": dict(base["drum"]), "material": {**base["material"], "friction": 0.0},
+            "fit": {"parameters": PARAMS["flowing_layer"], "max_iterations": MAX_ITERATIONS},
+            "model": {"azimuthal": "flowing_layer", "flowing_layer": start},
+            "experiment": [{"name": name, "critical_speed_fraction": base["operation"]["critical_speed_fraction"],
+                            "fill": case[name]["surf"]["fill"]["value"],
+                            "solids_fraction": case[name]["prov"]["bed_solids_fraction"]["value"],
+                            "azimuthal_profile": f"{name}/azimuthal_profile.csv",
+                            "layer_profile": f"{name}/layer_profile.csv", "fields": list(fields)}]}
+    return fitting.parse_calibration(data, base_dir=DEM)
+
+LAYERFIT = {}
+t0 = time.process_time()
+print(f"{'case':18s} {'chi':>14s} {'mu_w':>15s} {'chi2/dof':>8s} {'xs chi2/n':>9s} {'h chi2/n':>8s} {'xs RMS (d)':>10s} "
+      f"{'(surface only)':>14s} {'h RMS (d)':>9s} {'scale':>5s}")
+for name in SPEEDS + LONG:
+    sep = fits["flowing_layer"][name]
+    start = {k: float(sep[k]) for k in ("rheology_coefficient", "end_wall_friction")}
+    f = fitting.fit(calibration_layer(name, start))
+    o = f.as_dict()
+    e = o["experiments"][0]
+    cb = e["chi2_by_profile"]
+    pr = o["parameters"]
+    row = dict(chi=pr["rheology_coefficient"]["value"], chi_se=pr["rheology_coefficient"]["stderr"],
+               mu_w=pr["end_wall_friction"]["value"], mu_w_se=pr["end_wall_friction"]["stderr"],
+               chi2_dof=o["chi2"] / o["dof"], p=o["chi2_p_value"], scale=o["stderr_scale"],
+               xs_chi2n=cb["azimuthal"]["chi2"] / cb["azimuthal"]["n"], h_chi2n=cb["layer_h"]["chi2"] / cb["layer_h"]["n"],
+               n_xs=cb["azimuthal"]["n"], n_h=cb["layer_h"]["n"],
+               xs_rms=e["rms_residual_by_profile"]["azimuthal"]["particle_diameters"],
+               xs_rms_sep=sep.as_dict()["experiments"][0]["rms_residual_by_profile"]["azimuthal"]["particle_diameters"],
+               xs_chi2n_sep=2 * sep.loss / sep.calibration.n_points,
+               h_rms=e["layer_residual"]["h"]["rms"] / d, thirds=thirds(np.asarray(f.azimuthal_residuals[0]) / d),
+               h_bias=float(np.mean(f.layer_residuals[0]["h"])) / d, converged=f.converged)
+    LAYERFIT[name] = row
+    se = lambda v: "n/i" if v is None else f"{v:.2g}"
+    print(f"{name:18s} {row['chi']:7.3g} +- {se(row['chi_se']):5s} {row['mu_w']:7.3g} +- {se(row['mu_w_se']):6s} {row['chi2_dof']:8.3g} "
+          f"{row['xs_chi2n']:9.3g} {row['h_chi2n']:8.3g} {row['xs_rms']:10.3f} {row['xs_rms_sep']:14.3f} {row['h_rms']:9.2f} {row['scale']:5.2g}"
+          f"  {'converged' if f.converged else 'NOT converged: ' + f.message}")
+    print(f"    cross-section residual by thirds toe / middle / shoulder " + " / ".join(f"{v:+.2f}" for v in row["thirds"])
+          + f" d; mean h model - DEM {row['h_bias']:+.2f} d over {row['n_h']} stations; p = {row['p']:.3g}")
+print("(errors scaled by sqrt(chi2/dof) where it exceeds 1: 'scale'; xs: the cross-section's measured points)")
+print(f"({time.process_time() - t0:.0f} s of CPU for the joint cross-section + layer fits)")"""),
+    md("""## 6. The model comparison: `[fit] models` over zik, rajchenbach, chord, taberlet, flowing_layer
+
+The fitting package's model comparison (`fitting.compare`, what `jaxdrum fit` runs for `[fit]
+models = [...]`) on the cross-sections of the 30, 45, 60 and 75 % cases together: each model
+fitted once to the four cases (one parameter set for the four speeds), Eq. [2]'s parabola the
+axial model of each pair (no axial profile is fitted). Zik fits (eta, mu), Rajchenbach (C, mu),
+chord mu, taberlet chi (its surface depends on chi mu_w^(5/2) only, so mu_w stays at its start)
+and flowing_layer (chi, mu_w); their friction starts at 0.001, and is held there for taberlet and
+flowing_layer (mu0 runs to 0 in every fit, above). The tests: the goodness of fit of each model
+(p < 0.01 rejects it), QAIC and QBIC (the information criteria corrected for overdispersion, with
+c-hat = chi^2 / dof of the largest model) and the raw AIC / BIC; nested F tests for chord within
+zik and within rajchenbach."""),
+    code("""CMP_CASES = [n for n in ("fill35_crit30", "fill35_crit45", "fill35_crit60", "fill35_crit75") if n in SPEEDS]
+base = case[CMP_CASES[0]]["scene"]
+cmp_data = {
+    "drum": dict(base["drum"]),
+    "material": {**base["material"], "friction": 0.001, "granular_viscosity": 0.02},
+    "model": {"flowing_layer": {"end_wall_friction": 0.7, "rheology_coefficient": 2.6},
+              "taberlet": {"end_wall_friction": 0.7, "rheology_coefficient": 2.6}},
+    "fit": {"models": [[m, "parabola"] for m in ("zik", "rajchenbach", "chord", "taberlet", "flowing_layer")],
+            "max_iterations": MAX_ITERATIONS,
+            "flowing_layer": {"parameters": ["rheology_coefficient", "end_wall_friction"]},
+            "taberlet": {"parameters": ["rheology_coefficient"]}},
+    "experiment": [{"name": n, "critical_speed_fraction": case[n]["scene"]["operation"]["critical_speed_fraction"],
+                    "fill": case[n]["surf"]["fill"]["value"], "solids_fraction": case[n]["prov"]["bed_solids_fraction"]["value"],
+                    "azimuthal_profile": f"{n}/azimuthal_profile.csv"} for n in CMP_CASES]}
+t0 = time.process_time()
+CMP_MODELS = ["zik", "rajchenbach", "chord", "taberlet", "flowing_layer"]
+while True:  # a model that cannot be solved at its starting guesses is named and left out
+    cmp_data["fit"]["models"] = [[m, "parabola"] for m in CMP_MODELS]
+    try:
+        comparison = fitting.compare(fitting.parse_calibration(cmp_data, base_dir=DEM))
+        break
+    except jaxdrum.InputError as err:
+        bad = next((m for m in CMP_MODELS if f"model {m}" in str(err)), None)
+        print("left out:", err)
+        if bad is None:
+            raise
+        CMP_MODELS.remove(bad)
+print(fitting.comparison_table(comparison))
+CMP = {r["azimuthal"]: r for r in comparison.rows}
+print()
+print(f"{'model':14s} {'k':>2s} {'chi2':>8s} {'chi2/dof':>8s} {'gof p':>9s} {'rejected':>8s} {'dQAIC':>8s} {'dQBIC':>8s} "
+      f"{'dAIC raw':>9s} {'dBIC raw':>9s} {'RMS (d)':>7s} converged")
+for r in sorted(comparison.rows, key=lambda r: r["rank"]):
+    print(f"{r['azimuthal']:14s} {r['k']:2d} {r['chi2']:8.1f} {r['chi2_per_dof']:8.3g} {r['gof_p_value']:9.2g} {str(r['rejected']):>8s} "
+          f"{r['delta_qaic']:8.1f} {r['delta_qbic']:8.1f} {r['delta_aic_raw']:9.1f} {r['delta_bic_raw']:9.1f} {r['rms_residual_m'] / d:7.3f} {r['converged']}")
+for t in comparison.tests:
+    pv = "not identified" if t["p_value"] is None else f"{t['p_value']:.3g}"
+    print(f"nested: {t['simple']} within {t['rich']}: F = {t['F']:.3g} (df {t['df']}, {t['df_den']}), p = {pv}")
+best = {k: min(comparison.rows, key=lambda r: r[k])["azimuthal"] for k in ("qaic", "qbic", "aic_raw", "bic_raw")}
+print("preferred: " + ", ".join(f"{k} {v}" for k, v in best.items()) + "; rejected by the goodness of fit (p < 0.01): "
+      + (", ".join(r["azimuthal"] for r in comparison.rows if r["rejected"]) or "none"))
+print(f"({time.process_time() - t0:.0f} s of CPU for the comparison)")"""),
     md("""## What the numbers say
 
 The cell below restates the numbers of the cells above in one place (computed, not copied)."""),
@@ -361,6 +469,13 @@ for (name, label), row in PRED.items():
 for (name, label), row in LAYER_ROWS.items():
     print(f"  layer {name} ({label} fit): h at mid DEM {row['h_dem']:.2f} d, model {row['h_model']:.2f} d; mean h model/DEM {row['ratio']:.2f}; "
           f"u model/DEM {row['u_model'] / row['u_dem']:.2f}")
+for name, row in LAYERFIT.items():
+    print(f"  cross-section + layer {name}: chi = {row['chi']:.6g}, mu_w = {row['mu_w']:.6g}; chi2/dof {row['chi2_dof']:.3g}; "
+          f"cross-section chi2/n {row['xs_chi2n']:.3g} (surface alone {row['xs_chi2n_sep']:.3g}), RMS {row['xs_rms']:.3f} d "
+          f"(surface alone {row['xs_rms_sep']:.3f} d); layer h chi2/n {row['h_chi2n']:.4g}, RMS {row['h_rms']:.2f} d")
+for r in sorted(comparison.rows, key=lambda r: r["rank"]):
+    print(f"  comparison rank {r['rank']}: {r['azimuthal']}, chi2/dof {r['chi2_per_dof']:.3g}, p {r['gof_p_value']:.2g}, "
+          f"dQAIC {r['delta_qaic']:.1f}, dBIC raw {r['delta_bic_raw']:.1f}")
 print("n/i: not identifiable (at a bound)")
 print(f"CPU time of this notebook: {time.process_time() - T_START:.0f} s")"""),
     md("""## Verdict, in plain words (DEM output, not measurements)

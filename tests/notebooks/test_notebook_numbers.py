@@ -454,3 +454,48 @@ def test_flowing_layer_notebook_dem_layer_thickness():
     d = float(scene.values["material.particle_diameter"])
     value = p.h[int(np.nanargmin(np.abs(p.xi)))] / d
     assert abs(printed - value) <= 0.005 + 1e-9, (printed, value)
+
+
+def test_flowing_layer_notebook_layer_fit_h_chi2():
+    """flowing_layer.ipynb section 5 (issue 19): the layer part of the 30 % cross-section + layer fit,
+    chi^2 / n of h, recomputed from the printed parameters (6 significant figures) with
+    ``jaxdrum.layer_profile`` and the committed layer_profile.csv, the model's h interpolated with NumPy
+    along the chord joining its surface's ends (not the fitting package's objective)."""
+    if not (NOTEBOOKS / "flowing_layer.ipynb").exists():
+        pytest.skip("flowing_layer.ipynb not committed")
+    text = _printed("flowing_layer", "CPU time of this notebook")
+    if "cross-section + layer fill35_crit30:" not in text:
+        pytest.skip("flowing_layer.ipynb predates the cross-section + layer fits")
+    chi, mu_w, printed = _find(
+        text, rf"cross-section \+ layer fill35_crit30: chi = {NUM}, mu_w = {NUM};.*?layer h chi2/n {NUM}"
+    )
+    import json
+    import tomllib
+
+    case = NOTEBOOKS.parent / "fitting" / "data" / "dem" / "cascading" / "fill35_crit30"
+    sc = tomllib.loads((case / "scene.toml").read_text())
+    fill = json.loads((case / "surface.json").read_text())["fill"]["value"]
+    phi = json.loads((case / "provenance.json").read_text())["bed_solids_fraction"]["value"]
+    scene = jaxdrum.parse_scene(
+        {
+            "drum": sc["drum"],
+            "material": {**sc["material"], "friction": 0.0, "solids_fraction": phi},
+            "operation": {"critical_speed_fraction": sc["operation"]["critical_speed_fraction"], "fill": fill},
+            "model": {
+                "azimuthal": "flowing_layer",
+                "flowing_layer": {"rheology_coefficient": chi, "end_wall_friction": mu_w},
+            },
+        }
+    )
+    x = jax.tree_util.tree_map(lambda v: v[0], scene.inputs())
+    lp = jax.jit(lambda x: {k: v for k, v in jaxdrum.layer_profile(x).items() if k != "surface"})(x)
+    P = np.c_[np.asarray(lp["x"]), np.asarray(lp["y"])]
+    c = P[-1] - P[0]
+    xi_m = (P - 0.5 * (P[0] + P[-1])) @ (c / np.hypot(*c))
+    rows = [ln for ln in (case / "layer_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")]
+    cols = rows[0].split(",")
+    t = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
+    xi, h, s = (t[:, cols.index(k)] for k in ("xi", "h", "sigma_h"))
+    ok = np.isfinite(h) & np.isfinite(s)
+    value = float(np.mean(((np.interp(xi[ok], xi_m, np.asarray(lp["h"])) - h[ok]) / s[ok]) ** 2))
+    assert abs(printed - value) <= 0.01 * value + _decimals(str(printed)), (printed, value)
