@@ -541,9 +541,38 @@ shape of every one of these cascading cross-sections (residual RMS down by 1.5-3
 1 %), but only with a zero basal friction, a different mu_w at each speed (one set over 10-75 %
 rejected, p = 4e-13), a flowing layer about twice as thick as the DEM's, and an end-wall term that does not
 predict the longer drum (chi^2/n = 13 predicted; mu_w 1.8 sigma higher when fitted). It is a better
-curve-fitting family, not yet the physics of this drum. Left for issue 19: the layer
-thickness and surface velocity fitted jointly with the cross-section (`layer_profile`), and a
-closure for h that does not scale with L."""),
+curve-fitting family, not yet the physics of this drum.
+
+* **Fitting the DEM's layer thickness with the surface breaks the surface fit at 30-75 %** (section 5:
+  `[[experiment]] layer_profile`, h only, one fit per case). The layer then agrees with the DEM's to a
+  third of a grain on average (mean h model - DEM +0.14 to +0.39 d, RMS 0.40-1.33 d; chi^2_h / n 1.5 /
+  7.7 / 15.9 / 30.9 / 16.2 / 6.9 at 10 / 30 / 45 / 60 / 75 % and L = 15 d, against 210-870 when only
+  the surface is fitted), but only with mu_w raised to 1.11 / 1.34 / 2.13 / 2.45 (from 0.59-1.03) and
+  chi lowered to 0.76 / 0.99 / 1.29 / 0.95 at 30 / 45 / 60 / 75 % (errors scaled by sqrt(chi^2/dof) =
+  2.4 / 3.0 / 3.3 / 3.1: mu_w +- 0.054 / 0.077 / 0.49 / 0.24, chi +- 0.05 / 0.06 / 0.28 / 0.08), and the
+  cross-section no longer fits: its chi^2 / n is 4.2 / 5.2 / 1.2 / 6.5 (surface alone 0.59 / 1.42 / 0.10
+  / 0.73), its RMS residual 0.85 / 1.14 / 1.06 / 1.75 d (alone 0.32 / 0.57 / 0.69 / 0.77 d), with the DEM
+  above the model in the middle third by +0.9 to +2.1 d; the joint chi^2 / dof is 5.6 / 8.8 / 11.2 / 9.7
+  (p = 3e-35 to 1e-76: rejected). At L = 15 d the same: chi^2 / dof 7.4, cross-section RMS 1.09 d
+  against 0.16 d alone, mu_w = 1.93 +- 0.11. Only at 10 % do both parts fit together: chi = 0.88 +-
+  0.04, mu_w = 0.93 +- 0.02 (errors scaled by 1.1), chi^2 / dof 1.25 (p = 0.11), cross-section chi^2 /
+  n 1.06 (RMS 0.38 d), layer 1.52 (RMS 0.40 d). So no: where the layer matters (30-75 %), parameters
+  that give the DEM's layer thickness do not describe its surface, and the model's closure h = L
+  c^(2/7) / mu_w is what fails.
+* **The model comparison prefers `flowing_layer` and rejects every other model** (section 6: `[fit]
+  models`, the cross-sections of the 30 / 45 / 60 / 75 % cases with one parameter set per model, n =
+  138 points). `flowing_layer` (chi = 2.85 +- 0.19, mu_w = 0.624 +- 0.022, mu0 held at 0.001): chi^2 /
+  dof 1.22, p = 0.040, not rejected at 1 %; preferred by QAIC, QBIC and the raw AIC and BIC (QAIC
+  weight 1.000). Rejected by their goodness of fit (p < 0.01): Zik (chi^2 / dof 4.23, dQAIC 335; its mu
+  ran to the bound 0, not converged), `taberlet` (4.71, dQAIC 389: without the layer's inertia the
+  surface is not described), chord (6.87, dQAIC 632) and Rajchenbach (68, dQAIC 7429: its fit ended
+  far above its own chord limit, chi^2 9250 against 942, i.e. at a poor minimum, not a result for
+  that law). Nested tests: chord within Zik F = 86.4, p = 2e-16 (Zik's eta is needed); chord within
+  Rajchenbach F = 0, p = 1 (the poor minimum above).
+
+Left open: a closure for the layer thickness that does not scale with L / mu_w (the DEM's h is
+the same at both lengths) and a basal friction that does not run to 0; with them, the joint
+surface + layer fit is the test this notebook's section 5 now runs."""),
 ]
 
 nb = nbf.v4.new_notebook()

@@ -106,3 +106,35 @@ def test_a_real_dem_dump():
     assert np.all(p.sigma_h[ok] < 0.5 * d)
     assert np.all((p.u_surface[ok] > 0.05) & (p.u_surface[ok] < 2.0))
     assert np.all(p.u_surface[ok] > p.u_mean[ok])
+
+
+@pytest.mark.parametrize("velocities", [True, False])
+def test_jaxdrum_surface_writes_the_layer_profile_when_the_dump_has_velocities(tmp_path, capsys, velocities):
+    """``jaxdrum surface`` on a dump with velocities writes layer_profile.csv (SI columns, the
+    definition of h in its header) and notes it in surface.json; without velocities it writes no
+    layer file and says so."""
+    import json
+
+    pytest.importorskip("skimage")
+    from jaxdrum.cli import main
+
+    dump = tmp_path / "dump.drum"
+    _write_dump(dump, n_frames=6, velocities=velocities)
+    (tmp_path / "drum.toml").write_text(f"[drum]\nradius = {R}\nlength = {L}\n[material]\nparticle_diameter = {D}\n")
+    out = tmp_path / "out"
+    assert main(["surface", str(dump), "--drum", str(tmp_path / "drum.toml"), "--out", str(out), "--no-figures"]) == 0
+    printed = capsys.readouterr().out
+    info = json.loads((out / "surface.json").read_text())
+    if not velocities:
+        assert not (out / "layer_profile.csv").exists() and "layer_profile" not in info["files"]
+        assert "no velocities" in printed
+        return
+    text = (out / "layer_profile.csv").read_text().splitlines()
+    header = next(ln for ln in text if not ln.startswith("#"))
+    assert header == "xi,x,y,h,sigma_h,u_surface,sigma_u_surface,u_mean,sigma_u_mean"
+    assert any(ln.startswith("# h: layer thickness (m): depth below the surface") for ln in text)
+    assert info["files"]["layer_profile"] == "layer_profile.csv" and info["flowing_layer"]["columns"]["h"] == "m"
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in text if ln[0] not in "#x"])
+    h = rows[:, 3]
+    assert np.nanmedian(h) == pytest.approx(H0, abs=2 * D)  # the known layer, in metres
+    assert "flowing layer:" in printed and "layer_profile.csv" in printed
