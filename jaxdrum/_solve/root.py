@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from .schemes import Scheme, coarse_scheme, primary
+from .schemes import PROGRAM, Scheme, coarse_scheme, primary
 from .settings import SolverSettings
-from .shoot import FILL, features
+from .shoot import FILL, features, features_pair
 
 
 def _residual_fn(scheme: Scheme):
@@ -117,6 +117,8 @@ def two_stage(p, d0, settings: SolverSettings, law):
     coarse = coarse_scheme(settings, law)
     if coarse is None:
         return newton(p, d0, primary(settings, law), settings, settings.root.max_newton)
+    if PROGRAM["fixed_newton"]:
+        return two_stage_fixed(p, d0, settings, law)
     d_c, G_c, dG_c, n_c, conv_c, _ = newton(p, d0, coarse, settings, settings.root.max_newton, atol=3e-5, final=False)
     slope_chord = 2.0 * jnp.sqrt(jnp.maximum(1.0 - d0 * d0, 1e-12)) / jnp.pi  # dfill/dd of a straight chord
     use = conv_c & jnp.isfinite(dG_c[FILL]) & (dG_c[FILL] > 0)
@@ -142,6 +144,87 @@ def two_stage(p, d0, settings: SolverSettings, law):
         & (jnp.abs(G[FILL] - p[2]) <= 2 * settings.root.atol)
     )
     return d, G, dG, n_c + sol.stats["num_steps"], converged, integrated
+
+
+#: iterations of the straight-line root find (``two_stage_fixed``), each capped by max_newton:
+#: Newton steps on the coarse scheme, and evaluations of the primary scheme in the chord stage
+#: (the last of which is the returned curve)
+FIXED_ITERATIONS = {"coarse": 4, "chord": 3}
+
+
+def _small(step, d, rtol, atol):
+    return jnp.abs(step) <= atol + rtol * jnp.abs(d)
+
+
+def two_stage_fixed(p, d0, settings: SolverSettings, law, check: Scheme | None = None):
+    """``two_stage`` as a straight-line program: both stages are ``lax.scan`` s of a fixed number
+    of iterations (``FIXED_ITERATIONS``), masked per lane (a lane whose step fell below the
+    tolerance is frozen, so it gets the same d as in a loop that stops for it), instead of
+    optimistix's while loops, which under vmap run until the slowest lane stops anyway.
+
+    Coarse stage: Newton on the coarse scheme from ``d0``, G and dG/dd from one forward-mode pass,
+    to |step| < 3e-5. Chord stage: from the coarse root, d <- d - F(d) / slope with the coarse
+    slope on the primary scheme, ``FIXED_ITERATIONS["chord"] - 1`` evaluations, a lane frozen
+    after the step that falls below ``RootFind`` 's tolerance; then the curve shot from the
+    stepped d is integrated once more and is the lane's answer (the re-evaluation of
+    ``two_stage``: the returned features and fill residual are those of the curve shot from the
+    returned d), with ``check`` (the error estimate's scheme, a quarter fewer steps) in the same
+    pass where given (``shoot.features_pair``). A lane that has made no small step within the
+    fixed count is ``converged`` False: it goes to the fallback tiers like a lane whose loop hit
+    ``max_newton``.
+
+    Returns:
+        (d, G, dG/dd, iterations, converged, integrated), as ``two_stage``, and with ``check``
+        also (G_check, ok_check), the features of the check scheme at the returned d.
+    """
+    alpha, rtol, atol = p[2], settings.root.rtol, settings.root.atol
+    bound = 1.0 - 1e-12
+    coarse, fine = coarse_scheme(settings, law), primary(settings, law)
+
+    def coarse_step(carry, _):
+        d, dG, done, n = carry
+        G, dG_new = jax.jvp(lambda x: features(x, p[0], p[1], p[3:], coarse)[0], (d,), (jnp.ones_like(d),))
+        slope = dG_new[FILL]
+        step = (G[FILL] - alpha) / jnp.where(slope == 0, 1.0, slope)
+        d_new = jnp.clip(d - step, -bound, bound)
+        keep = done | ~jnp.isfinite(d_new)
+        return (
+            jnp.where(keep, d, d_new),
+            jnp.where(keep, dG, dG_new),
+            done | (_small(step, d_new, rtol, 3e-5) & jnp.isfinite(d_new)),
+            n + jnp.where(keep, 0, 1),
+        ), None
+
+    dG0 = jnp.full((11,), jnp.nan, d0.dtype)
+    n_coarse = min(FIXED_ITERATIONS["coarse"], settings.root.max_newton)
+    zero = jnp.zeros((), jnp.int32)
+    (d_c, dG_c, conv_c, n_c), _ = jax.lax.scan(coarse_step, (d0, dG0, jnp.array(False), zero), None, n_coarse)
+    slope_chord = 2.0 * jnp.sqrt(jnp.maximum(1.0 - d0 * d0, 1e-12)) / jnp.pi  # dfill/dd of a straight chord
+    use = conv_c & jnp.isfinite(dG_c[FILL]) & (dG_c[FILL] > 0)
+    start = jnp.where(use, d_c, d0)
+    slope = jnp.where(use, dG_c[FILL], slope_chord)
+
+    def chord_step(carry, _):
+        d, small, n = carry
+        G, _ = features(d, p[0], p[1], p[3:], fine)
+        step = (G[FILL] - alpha) / slope
+        d_new = jnp.clip(d - step, -bound, bound)
+        keep = small | ~jnp.isfinite(d_new)  # a lane after its small step is frozen
+        return (jnp.where(keep, d, d_new), small | _small(step, d_new, rtol, atol), n + jnp.where(keep, 0, 1)), None
+
+    n_chord = min(FIXED_ITERATIONS["chord"], settings.root.max_newton + 1) - 1
+    (d, small, n_f), _ = jax.lax.scan(chord_step, (start, jnp.array(False), zero), None, n_chord)
+    # the final evaluation, at the stepped d (with the error estimate's check scheme, if given)
+    if check is None:
+        G, integrated = features(d, p[0], p[1], p[3:], fine)
+        checked = None
+    else:
+        (G, integrated), checked = features_pair(d, p[0], p[1], p[3:], fine, check)
+    dG = jnp.where(use, dG_c, jnp.zeros_like(dG_c).at[FILL].set(slope_chord))
+    finite = jnp.all(jnp.isfinite(G)) & jnp.isfinite(d)
+    converged = small & finite & integrated & (jnp.abs(G[FILL] - alpha) <= 2 * atol)
+    out = (d, G, dG, n_c + n_f, converged, integrated)
+    return out if check is None else (*out, checked)
 
 
 def chord_distance(alpha):

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .fields import TERM_ARC, TERM_ARC_ISOLATED, TERM_LAMBDA, TERM_LAMBDA_ISOLATED, graded_ts
-from .schemes import Scheme, integrate
+from .schemes import Scheme, fixed_steps_pair, integrate
 
 # indices into the feature vector G
 FILL, SHELL, LEN = 6, slice(7, 9), slice(9, 11)
@@ -93,11 +93,39 @@ def _angle_toe_to_shoulder(start, end):
     return jnp.pi + jnp.arctan2(cross, dot)
 
 
+def shoot_pair(d, Lam, mu, k, a: Scheme, b: Scheme):
+    """``shoot`` (end states) of two fixed-step schemes ``a`` and ``b`` from the same d, their
+    integrations of each segment in one scan (``schemes.fixed_steps_pair``); a law with
+    ``own_branches`` shoots them one after the other. Returns a pair of ``shoot`` results."""
+    if a.law.own_branches:
+        return shoot(d, Lam, mu, k, a), shoot(d, Lam, mu, k, b)
+    p0, y0, half = shot_start(a.law, d, Lam, mu, k)
+    sigma_A = a.arc_fraction * half
+    arc = fixed_steps_pair(TERM_ARC, (y0, y0), ((a.law, Lam, mu, k, sigma_A),) * 2, a.solver, (a.n_arc, b.n_arc))
+    args, lams = [], []
+    for (SA_end, _), scheme in zip(arc, (a, b)):
+        rho_A = jnp.sqrt(jnp.maximum(SA_end[:, 0] ** 2 + SA_end[:, 1] ** 2 - d * d, 0.0))
+        lam_B = (half - rho_A) + scheme.ell * (jnp.arctan(SA_end[:, 2]) - jnp.arctan(mu))
+        args.append((scheme.law, Lam, mu, k, d * d, lam_B, scheme.ell))
+        lams.append(lam_B)
+    ends = fixed_steps_pair(TERM_LAMBDA, (arc[0][0], arc[1][0]), tuple(args), a.solver, (a.n_lambda, b.n_lambda))
+    return tuple((SB, p0, sigma_A + lam_B, ok_a & ok_b) for (SB, ok_b), (_, ok_a), lam_B in zip(ends, arc, lams))
+
+
+def features_pair(d, Lam, mu, k, a: Scheme, b: Scheme):
+    """``features`` of two fixed-step schemes at the same d in one pass (``shoot_pair``):
+    ((G_a, ok_a), (G_b, ok_b))."""
+    return tuple(_features_of(*shot) for shot in shoot_pair(d, Lam, mu, k, a, b))
+
+
 def features(d, Lam, mu, k, scheme: Scheme):
     """G(d; Lambda, mu, k): (x_mid, y_mid, x_end, y_end, x_start, y_start, fill, r_end^2 - 1,
     r_start^2 - 1, length_end, length_start) of the curve shot from d, and diffrax's success;
     ``k`` the flux law's extra parameters (an array, empty for Zik's)."""
-    E, p0, lengths, ok = shoot(d, Lam, mu, k, scheme)
+    return _features_of(*shoot(d, Lam, mu, k, scheme))
+
+
+def _features_of(E, p0, lengths, ok):
     end, start = E[0], E[1]
     # bed = circular arc toe -> shoulder (ccw) closed by the curve traversed shoulder -> toe
     fill = 0.5 * (_angle_toe_to_shoulder(start, end) - (end[3] - start[3])) / jnp.pi

@@ -24,8 +24,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .root import chord_distance, lane_valid, newton, safe_parameters, two_stage
-from .schemes import Scheme, check_scheme, fallback_scheme, fixed, refined_steps
+from .root import chord_distance, lane_valid, newton, safe_parameters, two_stage, two_stage_fixed
+from .schemes import PROGRAM, Scheme, check_scheme, fallback_scheme, fixed, refined_steps
 from .settings import SolverSettings
 from .shoot import FILL, SHELL, features
 from .status import Status
@@ -38,7 +38,7 @@ def _fill_shift(p, G, dG):
     return jnp.abs((G[FILL] - p[2]) / slope) * jnp.max(jnp.abs(dG[:6]))
 
 
-def error_estimate(d, p, G, dG, check: Scheme | None):
+def error_estimate(d, p, G, dG, check: Scheme | None, checked=None):
     """Estimated error (units of R) of the six point coordinates of a solve at d.
 
     ``check`` is the fixed-step scheme with a quarter fewer steps (tiers 0 and 1), or for the
@@ -51,12 +51,14 @@ def error_estimate(d, p, G, dG, check: Scheme | None):
     from a solve with a quarter fewer steps, including the shift of d it implies (the fill
     discrepancy over dfill/dd), bounds both (conservatively: it is the error of the coarser solve).
     The shift of d that the measured fill residual of the returned curve implies is added. A
-    check integration that diffrax did not finish gives an infinite estimate.
+    check integration that diffrax did not finish gives an infinite estimate. ``checked``: the
+    check scheme's (G, ok) at d where the root find integrated it already (``two_stage_fixed``
+    with a fused check).
     """
     res = jnp.max(jnp.abs(G[SHELL])) + _fill_shift(p, G, dG)
     if check is None:
         return res
-    Gc, ok = features(d, p[0], p[1], p[3:], check)
+    Gc, ok = features(d, p[0], p[1], p[3:], check) if checked is None else checked
     delta = Gc - G
     shift = delta[FILL] / jnp.where(dG[FILL] == 0, 1.0, dG[FILL])
     # the adaptive check is the more accurate solve: its difference is (1 - ~1/10) of the returned
@@ -97,8 +99,13 @@ def solve_primal(p, settings: SolverSettings, law):
     valid = lane_valid(p, law)
     p = safe_parameters(p, law)
     d0 = chord_distance(p[2])
-    d, G, dG, n, conv, integ = two_stage(p, d0, settings, law)
-    err = error_estimate(d, p, G, dG, check_scheme(settings, settings.primary.n_steps, law))
+    check = check_scheme(settings, settings.primary.n_steps, law)
+    if check is not None and PROGRAM["fixed_newton"] and PROGRAM["fused_check"]:
+        d, G, dG, n, conv, integ, checked = two_stage_fixed(p, d0, settings, law, check)
+        err = error_estimate(d, p, G, dG, check, checked)
+    else:
+        d, G, dG, n, conv, integ = two_stage(p, d0, settings, law)
+        err = error_estimate(d, p, G, dG, check)
     tier = jnp.zeros((), jnp.int32)
     if settings.fallback is not None and settings.primary.n_steps is not None:
         n3 = refined_steps(settings)
