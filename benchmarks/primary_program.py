@@ -174,8 +174,14 @@ def main():
         v = Variant(name, program, changes)
         prim = lambda L, m, a, st=v.primary_settings: jax.vmap(lambda L, m, a: solve_surface(L, m, a, st))(L, m, a)  # noqa: E731
         fwd, (tr, co) = v.build(prim, *X)
-        sharded = jax.shard_map(prim, mesh=mesh, in_specs=(PartitionSpec("b"),) * 3, out_specs=PartitionSpec("b"))
-        fwd2, _ = v.build(sharded, *X2)
+        # the driver's path (jaxdrum._execution.batch): the one-device program exported, then
+        # shard_map-ped over the host devices, 256 lanes each
+        schemes.PROGRAM.update(v.program)
+        adjoint.solver_for.cache_clear()
+        exported = jax.export.export(jax.jit(prim))(*X)
+        spec = PartitionSpec("b")
+        fwd2 = jax.jit(jax.shard_map(exported.call, mesh=mesh, in_specs=(spec,) * 3, out_specs=spec, check_vma=False))
+        block(fwd2(*X2))
         L1 = tuple(map(jnp.asarray, TABLE1))
         single, (tr1, co1) = v.build(lambda L, m, a, st=v.primary_settings: solve_surface(L, m, a, st), *L1)
         stress_prim, _ = v.build(prim, *S)

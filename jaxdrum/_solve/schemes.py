@@ -20,13 +20,16 @@ import jax.numpy as jnp
 from .settings import Fallback, SolverSettings
 
 #: How the fixed-step program is built (read at trace time; ``benchmarks/primary_program.py``
-#: switches them one at a time to measure each against the while-loop program):
-#: ``scan``: fixed steps as a ``lax.scan`` of the diffrax solver's ``step`` (else ``diffeqsolve``);
-#: ``fixed_newton``: the root find as fixed-count scans masked per lane (``root``), else
-#: optimistix's converged while loops.
-#: ``fused_check``: with ``fixed_newton``, the error estimate's check integration (a quarter fewer
-#: steps) in the same scan as the final evaluation at the returned d (``fixed_steps_pair``).
-PROGRAM = {"scan": True, "fixed_newton": True, "fused_check": True}
+#: switches them one at a time to measure each against the while-loop program, and
+#: benchmarks/results/primary_program.md has what each measured):
+#: ``scan``: fixed steps as a ``lax.scan`` of the diffrax solver's ``step`` (else ``diffeqsolve``):
+#: the same time per case, 2-4x shorter trace and compile, kept;
+#: ``fixed_newton``: the root find as fixed-count scans masked per lane (``root.two_stage_fixed``,
+#: ``root.FIXED_ITERATIONS``), else optimistix's converged while loops: 1.5-2.8x slower per case at
+#: (4, 3) iterations, since the loops stop after 2-3 on the core range, so off;
+#: ``fused_check``: with ``fixed_newton``, the error estimate's check integration in the same scan
+#: as the final evaluation at the returned d (``fixed_steps_pair``): off with it.
+PROGRAM = {"scan": True, "fixed_newton": False, "fused_check": False}
 
 
 def _stepper(solver):

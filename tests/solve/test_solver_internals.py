@@ -327,3 +327,43 @@ def test_ok_lane_with_non_finite_jacobian_says_so(poisoned_jacobian):
     assert [STATUS_NAMES[int(c)] for c in out["status"]] == ["ok", "derivative_non_finite"]
     sens = out["sensitivities"]["y_end"]["eta"]
     assert np.isfinite(sens[0]) and sens[0] != 0 and np.isnan(sens[1])
+
+
+def test_scan_program_matches_diffeqsolve():
+    """The straight-line program's fixed steps (a ``lax.scan`` of the diffrax solver's ``step``,
+    ``schemes.fixed_steps``) give the end state of ``diffeqsolve`` with ``ConstantStepSize`` to
+    rounding, and the fused pair (``fixed_steps_pair``, 24 and 18 steps in one scan) gives each
+    integration's own result, on both segments of a Table I shot."""
+    from jaxdrum._solve.fields import TERM_ARC, TERM_LAMBDA
+
+    d, Lam, mu, k = jnp.asarray(-0.158), jnp.asarray(0.19315), jnp.asarray(0.4), jnp.zeros((0,))
+    _, y0, half = shoot.shot_start(ZIK, d, Lam, mu, k)
+    args_a = (ZIK, Lam, mu, k, 0.4 * half)
+    args_b = (ZIK, Lam, mu, k, d * d, jnp.array([0.5, 0.6]), 1.0)
+    solver = DEFAULT.primary.solver
+
+    def old(term, y, args, n):
+        return schemes.integrate(term, y, args, solver, n, 1e-10, 1e-12, n, saveat=None)
+
+    saved = dict(schemes.PROGRAM)
+
+    @jax.jit
+    def run():  # the switch is read at trace time
+        schemes.PROGRAM["scan"] = False
+        ref = [old(TERM_ARC, y0, args_a, 8)[0], old(TERM_LAMBDA, y0, args_b, 16)[0]]
+        ref += [old(TERM_ARC, y0, args_a, 6)[0]]
+        schemes.PROGRAM.update(saved)
+        new = [schemes.fixed_steps(TERM_ARC, y0, args_a, solver, 8)[0]]
+        new += [schemes.fixed_steps(TERM_LAMBDA, y0, args_b, solver, 16)[0]]
+        (p8, ok8), (p6, ok6) = schemes.fixed_steps_pair(TERM_ARC, (y0, y0), (args_a, args_a), solver, (8, 6))
+        return ref, new, (p8, p6), ok8 & ok6
+
+    try:
+        ref, new, pair, ok = jax.device_get(run())
+    finally:
+        schemes.PROGRAM.update(saved)
+    assert bool(ok)
+    for a, b in zip(ref[:2], new):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(pair[0], new[0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(pair[1], ref[2], rtol=0, atol=1e-14)
