@@ -9,6 +9,10 @@ about five digits). It stops once the step in ``d`` is below ``RootFind.atol``, 
 from the final ``d`` is integrated once more: the returned features, ``fill`` and
 ``fill_residual`` are those of that curve, measured, not extrapolated along the last step. A
 branch that diffrax does not finish makes its lane ``integration_failed``, whatever its residuals.
+
+``two_stage_fixed`` is the same root find as a straight-line program (fixed-count scans masked per
+lane), behind ``schemes.PROGRAM["fixed_newton"]``: measured slower (benchmarks/results/primary_program.md),
+so off by default.
 """
 
 from __future__ import annotations

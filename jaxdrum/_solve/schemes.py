@@ -1,6 +1,8 @@
 """How one shot is integrated: ``Scheme`` (solver, steps or tolerances, shot geometry), the schemes
 of the solve's stages and fallback tiers derived from ``SolverSettings``, and ``integrate``, one
-diffrax solve of a segment over t in [0, 1].
+diffrax solve of a segment over t in [0, 1]: fixed steps as a ``lax.scan`` of the diffrax solver's
+``step`` (``fixed_steps``; no while loop, the trip count is known), adaptive steps and sampled
+curves through ``diffeqsolve``.
 
 The tiers: 0 the primary scheme (``n_steps`` fixed steps per branch, a third of them on the
 arc-length segment), 1 the same solver with three times the steps, 2 the adaptive implicit
