@@ -1,5 +1,5 @@
 """The ``jaxdrum`` command line: the parser and ``main``; each command is a module with a
-``register(subparsers)``: ``run``, ``warm``, ``sensitivity``, ``dem``, ``surface``.
+``register(subparsers)``: ``run``, ``warm``, ``sensitivity``, ``dem``, ``surface``, ``predict``.
 
 Other packages add subcommands through the ``jaxdrum.commands`` entry-point group (a callable
 taking the argparse subparsers object); ``fitting`` adds ``jaxdrum fit`` this way, so jaxdrum
@@ -13,6 +13,7 @@ import sys
 from importlib.metadata import entry_points
 
 from .dem import register as register_dem
+from .predict import register as register_predict
 from .run import register as register_run
 from .sensitivity import register as register_sensitivity
 from .surface import register as register_surface
@@ -30,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     for register in (register_run, register_warm, register_sensitivity, register_dem):
         register(sub)
     register_surface(sub)  # jaxdrum surface: free surfaces from particle data
+    register_predict(sub)  # jaxdrum predict: the semi-empirical closure of the DEM campaign
     for ep in entry_points(group="jaxdrum.commands"):
         ep.load()(sub)
     return parser

@@ -14,6 +14,7 @@ curve at the notebook's own grid points around the value.
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 from pathlib import Path
@@ -454,3 +455,31 @@ def test_flowing_layer_notebook_dem_layer_thickness():
     d = float(scene.values["material.particle_diameter"])
     value = p.h[int(np.nanargmin(np.abs(p.xi)))] / d
     assert abs(printed - value) <= 0.005 + 1e-9, (printed, value)
+
+
+def test_axial_validation_notebook_base_case_v_disp():
+    """axial_validation.ipynb (issue 20): the base long drum's DEM V_disp (mm) and its error, the
+    Chou & Lee parabola y = y_c + alpha/2 (z - L/2)^2 fitted here by weighted least squares (SciPy's
+    curve_fit, written separately from fitting/data/dem/long_analysis.py) to the committed
+    axial_profile.csv, V = alpha L^2 / 8, the error scaled by sqrt(chi^2/dof) where it exceeds 1."""
+    import json
+
+    from scipy.optimize import curve_fit
+
+    if not (NOTEBOOKS / "axial_validation.ipynb").exists():
+        pytest.skip("axial_validation.ipynb not committed")
+    case = NOTEBOOKS.parent / "fitting" / "data" / "dem" / "long" / "case000"
+    if not (case / "axial_profile.csv").exists():
+        pytest.skip("the campaign's base case is not committed")
+    text = _printed("axial_validation", "V_eq2 (mm)")
+    v, sv = _find(text, rf"case000\s+base\s+{NUM} \+- {NUM}")
+    rows = [ln for ln in (case / "axial_profile.csv").read_text().splitlines() if ln and not ln.startswith("#")]
+    cols = rows[0].split(",")
+    t = np.array([[float(c) for c in r.split(",")] for r in rows[1:]])
+    z, y, s = t[:, cols.index("z")], t[:, cols.index("y")], t[:, cols.index("sigma")]
+    L = json.loads((case / "provenance.json").read_text())["drum"]["length_m"]
+    p, cov = curve_fit(lambda z, yc, a: yc + 0.5 * a * (z - L / 2) ** 2, z, y, sigma=s, absolute_sigma=True)
+    chi2 = float(np.sum(((y - p[0] - 0.5 * p[1] * (z - L / 2) ** 2) / s) ** 2))
+    k = max(1.0, math.sqrt(chi2 / (len(z) - 2)))
+    value, err = p[1] * L**2 / 8 * 1e3, math.sqrt(cov[1, 1]) * k * L**2 / 8 * 1e3
+    assert abs(v - value) <= 0.0005 + 1e-9 and abs(sv - err) <= 0.0005 + 1e-9, ((v, sv), (value, err))
