@@ -32,6 +32,7 @@ nav:
       - DEM validation: notebooks/dem_validation.ipynb
       - Surface models compared: notebooks/models.ipynb
       - The flowing layer against cascading DEM: notebooks/flowing_layer.ipynb
+      - Long DEM drums, Eq. [2] and the closure: notebooks/axial_validation.ipynb
   - Design: design.md
   - Tests: tests.md
 validation:

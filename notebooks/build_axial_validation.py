@@ -17,9 +17,10 @@ The data are **DEM output** (LAMMPS simulations made by `jaxdrum dem`), **not me
 
 **How the data were made.** `fitting/data/dem/long.toml` is a campaign scene: a `[sweep]` (mode
 `zip`) of nine drums, one factor at a time about a base drum (R = 13 d, L = 40 d, target fill 0.30,
-30 % of critical speed, end-wall friction 0.6), each factor at the far end of issue 20's range:
-end-wall friction 0.2, L = 70 d, R = 20 d, 60 % of critical, fill 0.20 and 0.45, L = 30 d, and
-10 % of critical. 3 mm spheres of 2500 kg/m^3, soft Hertz-Mindlin contacts (E = 0.5 MPa, as the
+30 % of critical speed, end-wall friction 0.6), each factor at the far end of issue 20's range, in
+this order: end-wall friction 0.2, 60 % of critical, fill 0.20, L = 30 d, L = 70 d, R = 20 d, fill
+0.45 and 10 % of critical (the cheapest first after the first two, so that the evening's CPU budget
+covers as many factors as it can; the campaign is resumable and the rest follow). 3 mm spheres of 2500 kg/m^3, soft Hertz-Mindlin contacts (E = 0.5 MPa, as the
 cascading drums), particle friction 0.4, **shell friction 1.0** (rougher than the cascading drums'
 0.6; the shell's grip is checked below), restitution 0.6; 1 revolution of settling then 2 averaged
 (8 frames per revolution; 0.75 + 1.5 at 10 %). It was run with
@@ -62,8 +63,8 @@ print(f"planned cases: {len(planned)}; finished when this notebook was executed:
 print("not (yet) run:", ", ".join(n for n, _ in planned if n not in done) or "none")
 rows = la.case_table(done)
 byname = {r["case"]["name"]: r for r in rows}
-LABEL = {"case000": "base", "case001": "mu_w 0.2", "case002": "L 70 d", "case003": "R 20 d", "case004": "60 %",
-         "case005": "fill 0.2", "case006": "fill 0.45", "case007": "L 30 d", "case008": "10 %"}
+LABEL = {"case000": "base", "case001": "mu_w 0.2", "case002": "60 %", "case003": "fill 0.2", "case004": "L 30 d",
+         "case005": "L 70 d", "case006": "R 20 d", "case007": "fill 0.45", "case008": "10 %"}
 print(f"{'case':8s} {'':9s} {'R/d':>5s} {'L/d':>5s} {'N':>6s} {'frames':>6s} {'omega/omega_c':>13s} {'fill':>6s} {'mu_w':>5s} {'slip ratio':>10s} {'angle (deg)':>11s}")
 for r in rows:
     c = r["case"]; p = c["prov"]
@@ -180,9 +181,9 @@ def compare(a, b, what):
     print(f"{what}: xi = {xa[0]:.2f} +- {xa[1]:.2f} d ({a}) -> {xb[0]:.2f} +- {xb[1]:.2f} d ({b}), difference {z:+.1f} sigma")
 
 compare("case000", "case001", "end-wall friction 0.6 -> 0.2")
-compare("case000", "case003", "R = 13 d -> 20 d")
-compare("case007", "case002", "L = 30 d -> 70 d")
-compare("case000", "case002", "L = 40 d -> 70 d")
+compare("case000", "case006", "R = 13 d -> 20 d")
+compare("case004", "case000", "L = 30 d -> 40 d")
+compare("case000", "case005", "L = 40 d -> 70 d")
 xs = [xi_of(r["case"]["name"]) for r in rows if xi_of(r["case"]["name"]) is not None]
 if xs:
     v = np.array([x[0] for x in xs]); s = np.array([x[1] for x in xs])

@@ -25,7 +25,7 @@ from .measure import measure_packing
 from .provenance import DEM_SCENE, dem_provenance, scene_for_fitting
 from .runner import run_lammps
 from .script import DEM_DUMP, DEM_INPUT, lammps_input
-from .setup import DemSetup, check_count, dem_setup
+from .setup import SHELL_COVERAGE, DemSetup, check_count, dem_setup, shell_count
 
 FILL_TOLERANCE = 0.005
 _PRERUNS = 3
@@ -103,8 +103,9 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None, raw: 
             setup, preruns = _place_count(setup, scene, tmp, progress)
         (tmp / DEM_INPUT).write_text(lammps_input(setup))
         state = run_lammps(setup, tmp, progress)
-        if state["atoms"] != setup.n_particles:
-            raise RuntimeError(f"LAMMPS inserted {state['atoms']} of {setup.n_particles} particles")
+        n_shell = shell_count(setup)  # the fixed spheres of a rough shell, not dumped
+        if state["atoms"] != setup.n_particles + n_shell:
+            raise RuntimeError(f"LAMMPS inserted {state['atoms']} of {setup.n_particles} + {n_shell} particles")
         dump = tmp / DEM_DUMP
         with gzip.open(dump, "rb") as fh:  # LAMMPS writes it through gzip; check it is complete
             frames = sum(1 for line in fh if line.startswith(b"ITEM: TIMESTEP"))
@@ -113,10 +114,13 @@ def run_dem(scene, out_dir, *, progress: bool | None = None, extract=None, raw: 
         except InputError as err:
             packing = {"error": str(err)}
         try:
-            slip = dump_shell_slip(dump, setup.radius, setup.omega, setup.diameter)
+            # on a rough shell the first layer of the bed lies on the fixed spheres: a band of 2 d
+            slip = dump_shell_slip(dump, setup.radius, setup.omega, setup.diameter, band=2.0 if n_shell else 1.0)
         except InputError as err:
             slip = {"error": str(err)}
         prov = dem_provenance(setup, n_scene, state, tmp / "log.lammps", frames, preruns, FILL_TOLERANCE, packing, slip)
+        if n_shell:
+            prov["shell_particles"] = {"fixed_spheres": n_shell, "coverage": SHELL_COVERAGE, "slip_band_diameters": 2.0}
         text = (
             None if "error" in packing else scene_for_fitting(scene, packing["solids_fraction"], packing["fill"], raw)
         )

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from .script import DEM_INPUT
-from .setup import DemSetup
+from .setup import DemSetup, shell_count
 
 
 def _progress_bar(setup: DemSetup, enabled: bool | None):
@@ -210,7 +210,7 @@ def run_lammps(setup: DemSetup, workdir: Path, progress: bool | None = None) -> 
             state["error"] = RuntimeError(f"mpirun lmp exited with status {proc.returncode}: {out.strip()[-500:]}")
         m = re.search(r"LAMMPS \((.*?)\)", log.read_text(errors="replace")) if log.exists() else None
         state["version"] = m.group(1) if m else "unknown"
-        state["atoms"] = setup.n_particles
+        state["atoms"] = setup.n_particles + shell_count(setup)
     wall = time.perf_counter() - t0
     bar.n = bar.total
     bar.close()

@@ -47,6 +47,13 @@ DEM_KEYS: dict[str, DemKey] = {
     "end_wall_friction": DemKey(
         0.4, Range(0.0, 10.0, lo_closed=True, hi_closed=True), doc="particle-end-wall friction (-)"
     ),
+    "shell_particles": DemKey(
+        0,
+        Range(0, 1, lo_closed=True, hi_closed=True),
+        integer=True,
+        doc="1: a rough shell, fixed spheres of diameter d placed at random on the shell (40 % of its area) "
+        "turning with it (a smooth shell lets a long drum's bed slip); 0: the smooth shell alone",
+    ),
     "restitution": DemKey(0.6, Range(0.0, 1.0, hi_closed=True), doc="normal coefficient of restitution (-)"),
     "youngs_modulus": DemKey(
         1.0e6, Range(1.0e3, 1.0e12, hi_closed=True, unit="Pa"), doc="Young's modulus E of particles and walls (Pa)"
@@ -199,6 +206,20 @@ def parse_dem_table(table: Mapping | None, where: str = "dem") -> dict[str, Any]
     for key, spec in DEM_KEYS.items():
         out.setdefault(key, spec.default)
     return out
+
+
+#: fraction of the shell's area the fixed spheres of a rough shell cover (``shell_particles = 1``):
+#: random sequential adsorption jams at about 0.547 for discs, so 0.40 inserts without failures
+SHELL_COVERAGE = 0.40
+
+
+def shell_count(s) -> int:
+    """The fixed spheres of a rough shell (0 for a smooth one): SHELL_COVERAGE of the area
+    2 pi (R - d/2) (L - d) of the cylinder their centres lie on, over pi d^2 / 4 each."""
+    if not s.dem.get("shell_particles", 0):
+        return 0
+    R, L, d = s.radius, s.length, s.diameter
+    return int(round(SHELL_COVERAGE * 2.0 * math.pi * (R - 0.5 * d) * (L - d) / (math.pi * d * d / 4.0)))
 
 
 def particle_count(fill: float, radius: float, length: float, diameter: float, solids_fraction: float) -> int:

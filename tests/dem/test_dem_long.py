@@ -102,6 +102,40 @@ def test_domain_split_along_the_longest_dimension_and_the_cheapest_wall(tmp_path
     assert s.dem["ranks"] == len(os.sched_getaffinity(0))  # ranks default: the cores
 
 
+def test_rough_shell_input(tmp_path):
+    """shell_particles = 1: fixed spheres on r = R - d/2 (40 % of that cylinder's area), turned with
+    the drum, neither integrated nor pulled by gravity nor touching the walls, not dumped; the bed
+    inserted clear of them. (Run on a R = 6 d, L = 20 d drum at 30 %: slip ratio 0.95, where the
+    smooth shell of the same friction gave the campaign's long drums 0.50-0.52.)"""
+    from jaxdrum._dem.setup import SHELL_COVERAGE, shell_count
+
+    long = tmp_path / "rough.toml"
+    long.write_text(LONG + "shell_particles = 1\n")
+    s = dem_setup(load_scene(long))
+    R, L, d = 0.012, 0.04, 0.002
+    n = shell_count(s)
+    assert n == round(SHELL_COVERAGE * 2 * math.pi * (R - d / 2) * (L - d) / (math.pi * d * d / 4))
+    lines = lammps_input(s).splitlines()
+    assert "create_box 2 box" in lines
+    assert any(ln.startswith(f"create_atoms 2 random {n} ") and " band " in ln for ln in lines)
+    assert "fix integrate bed nve/sphere" in lines and any(ln.startswith("fix grav bed gravity") for ln in lines)
+    assert any(ln.startswith("fix spin shell move rotate 0.0 0.0 0.0 0.0 0.0 1.0 ") for ln in lines)
+    assert lines[[ln.startswith("neigh_modify") for ln in lines].index(True)].endswith("exclude type 2 2")
+    assert all(" bed wall/gran/region " in ln for ln in lines if ln.startswith("fix w"))
+    assert any(ln.startswith("dump frames bed custom") for ln in lines)
+    inside = next(ln for ln in lines if ln.startswith("region inside cylinder")).split()
+    assert float(inside[6]) == pytest.approx(R - 1.02 * d / 2 - d)
+    smooth = lammps_input(dem_setup(load_scene(_write(tmp_path / "smooth.toml", LONG)))).splitlines()
+    assert "create_box 1 box" in smooth and not any(
+        "shell" in ln.split()[1:2] for ln in smooth if ln.startswith("group")
+    )
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
 # ------------------------------------------------------------------ the long drum
 @pytest.fixture(scope="module")
 def long_out(tmp_path_factory):
