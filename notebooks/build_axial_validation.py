@@ -46,7 +46,7 @@ phi = 0.56 without fill pre-runs, so every number below uses the **measured** fi
 **Statistics.** Weighted least squares with the extraction's sigmas; errors multiplied by
 sqrt(chi^2/dof) where that exceeds 1; a model is *rejected* where its chi^2/dof has p < 0.01.
 The code is `fitting/data/dem/long_analysis.py`; this notebook calls it and prints its numbers."""),
-    code("""import math, sys, time
+    code("""import math, os, sys, time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -57,11 +57,13 @@ sys.path.insert(0, str(DEM))
 import long_analysis as la
 
 T_START = time.process_time()
+ROOT = Path(os.environ.get("AXIAL_VALIDATION_ROOT", str(la.LONG)))  # (the campaign's folder; another only to debug)
 planned = la.planned_cases()
-done = la.finished_cases()
+done = la.finished_cases(ROOT)
 print(f"planned cases: {len(planned)}; finished when this notebook was executed: {len(done)}")
 print("not (yet) run:", ", ".join(n for n, _ in planned if n not in done) or "none")
-rows = la.case_table(done)
+rows = la.case_table(done, ROOT)
+smooth = la.case_table(root=la.HERE / "long_smooth")
 byname = {r["case"]["name"]: r for r in rows}
 LABEL = {"case000": "base", "case001": "mu_w 0.2", "case002": "60 %", "case003": "fill 0.2", "case004": "L 30 d",
          "case005": "L 70 d", "case006": "R 20 d", "case007": "fill 0.45", "case008": "10 %"}
@@ -75,8 +77,16 @@ for r in rows:
 
 `jaxdrum._dem.slip.shell_slip` (in every provenance.json): the mean tangential velocity of the
 particles within one diameter of the shell over the middle half of the arc the bed covers, over
-omega r. 1 is no slip; the issue's warning was a long drum whose middle slipped on a smooth shell."""),
-    code("""for r in rows:
+omega r. 1 is no slip; the issue's warning was a long drum whose middle slipped on a smooth shell.
+The first run of the base case and the mu_w = 0.2 case had a smooth shell (Coulomb friction 1.0, no
+fixed spheres; `fitting/data/dem/long_smooth/`, made with long.toml as of commit bf6bd5b: target fill
+0.30, dt = 0.15 t_R, 1 + 2 turns): their beds slipped, and the campaign was re-run on a rough shell
+(`[dem] shell_particles = 1`: fixed spheres on 40 % of the shell, turning with it)."""),
+    code("""for r in smooth:
+    c = r["case"]; s = c["slip"]; a = r["wall"]
+    print(f"smooth shell {c['name']} ({LABEL[c['name']]}): slip ratio {s['slip_ratio']:.3f} +- {s['slip_ratio_sem']:.3f}, "
+          f"mid-length angle {c['features']['angle'][0]:.2f} deg, local angle {a['theta'].min():.1f} - {a['theta'].max():.1f} deg along z")
+for r in rows:
     s = r["case"]["slip"]
     print(f"{r['case']['name']} ({LABEL[r['case']['name']]}): slip ratio {s['slip_ratio']:.3f} +- {s['slip_ratio_sem']:.3f} "
           f"({s['n']} particle-frames), shell ratio {s['shell_ratio']:.3f}")
@@ -135,7 +145,7 @@ for r in rows:
     c, w = r["case"], r["wall"]
     if w is None:
         print(f"{c['name']}: fewer than 4 slabs"); continue
-    flag = " (xi at its bound)" if w["xi_at_bound"] else ""
+    flag = (" (xi at its bound)" if w["xi_at_bound"] else "") + (" (theta_m at its bound 0: xi and theta_m not separable)" if w["theta_m_at_bound"] else "")
     print(f"{c['name']:8s} {LABEL[c['name']]:9s} {w['theta_m']:6.2f} +- {w['s_theta_m']:4.2f} {w['theta_w']:6.2f} +- {w['s_theta_w']:4.2f} "
           f"{w['xi'] / c['d']:6.2f} +- {w['s_xi'] / c['d']:4.2f} {w['chi2'] / max(w['dof'], 1):10.2f} {w['p']:8.2g} "
           f"{w['const_chi2'] / max(w['const_dof'], 1):14.2f} {w['const_p']:8.2g} {w['p_improvement']:10.2g}{flag}")
@@ -207,9 +217,9 @@ without it; where it is the only case off the base in some input (end-wall frict
 coefficient is fixed at 0 in the refit, so its LOO error is the error of a closure that does not
 know that input: an honest, not flattering, measure. `fitting/data/dem/long_analysis.py --write`
 writes these coefficients into `jaxdrum/_axial/closure.json`, which `jaxdrum predict` reads."""),
-    code("""cl = la.fit_closure(rows) if len(rows) >= 3 else None
+    code("""cl = la.fit_closure(rows) if len(rows) >= 2 else None
 if cl is None:
-    print("fewer than 3 finished cases: no closure")
+    print("fewer than 2 finished cases: no closure")
 else:
     print("cases supporting each coefficient (off the base in that input):",
           ", ".join(f"{t}: {len(v)}" for t, v in cl["support"].items()))

@@ -3,8 +3,8 @@ needs from the bed, as functions of the operating point, without solving a cross
 
 The paper ends by asking for "a semi-empirical formula that can be readily used to guide comminution
 transport optimization". This is one, fitted to DEM output (fitting/data/dem/long: LAMMPS
-simulations of soft 3 mm spheres with particle friction 0.4, shell friction 1.0, restitution 0.6;
-not measurements) by fitting/data/dem/long_analysis.py, which writes the coefficients into
+simulations of soft 3 mm spheres with particle friction 0.4, restitution 0.6, a rough shell of
+fixed spheres, dt = 0.2 Rayleigh times; not measurements) by fitting/data/dem/long_analysis.py, which writes the coefficients into
 closure.json beside this module; notebooks/axial_validation.ipynb shows the data, the fit and its
 leave-one-case-out errors.
 
@@ -23,7 +23,10 @@ one factor (two cases off the base for s, f and L/R, one for d/R and mu_w), and 
 most the data identify; R/L rather than L/R because the end walls' share of a drum of length L goes
 like (decay length) / L and vanishes for an infinitely long drum; s rather than Fr because the
 dynamic angle of a rolling bed rises about linearly with the surface flux, which is proportional to
-omega. Outside the campaign's range the form has no support, so ``check_range`` refuses it.
+omega. Outside the campaign's range the form has no support, so ``check_range`` refuses it. A
+coefficient whose input no finished case varies is fixed at 0, and that input's range is the one
+value the cases share; closure.json's ``support`` says how many cases support each coefficient
+(the constant: every case; another: the cases off the base in its input).
 
 Differentiable and vmappable in its inputs (``semi_empirical``: plain jax.numpy).
 """
@@ -82,7 +85,7 @@ def check_range(values: dict, slack: float = 0.02) -> None:
     """
     for k, (lo, hi) in validity_range().items():
         v = np.atleast_1d(np.asarray(values[k], dtype=np.float64))
-        w = slack * (hi - lo)
+        w = max(slack * (hi - lo), 1e-6 * max(abs(lo), abs(hi)))  # (an input no case varied: its value only)
         bad = np.flatnonzero(~((v >= lo - w) & (v <= hi + w)))
         if bad.size:
             raise InputError(

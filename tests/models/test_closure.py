@@ -88,7 +88,7 @@ def test_predict_inside_the_range_and_its_units():
 def test_outside_the_range_is_one_line_naming_input_value_and_range(name):
     lo, hi = validity_range()[name]
     x = _inside(0.5)
-    x[name] = hi + 0.5 * (hi - lo)
+    x[name] = hi + max(0.5 * (hi - lo), 0.1 * abs(hi))  # (a range no case widened is one value)
     with pytest.raises(InputError) as err:
         check_range(x)
     msg = str(err.value)
@@ -122,7 +122,7 @@ def test_cli_predict_and_its_range_error(tmp_path, capsys):
     out = capsys.readouterr().out
     assert all(f"{q}:" in out for q in CLOSURE_OUTPUTS) and "leave-one-case-out" in out
     lo, hi = validity_range()["fill"]
-    x["fill"] = min(0.95, hi + 0.3 * (hi - lo))
+    x["fill"] = min(0.95, hi + max(0.3 * (hi - lo), 0.05))
     assert main(["predict", str(_scene(tmp_path, x))]) == 2
     cap = capsys.readouterr()
     assert cap.out == "" and cap.err.count("\n") == 1 and "fill" in cap.err and "range" in cap.err

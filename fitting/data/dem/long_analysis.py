@@ -55,12 +55,12 @@ def planned_cases() -> list[tuple[str, dict]]:
     return [(f"case{i:03d}", {k: v[i] for k, v in sweep.items()}) for i in range(n)]
 
 
-def finished_cases() -> list[str]:
-    """The planned cases whose directory holds a provenance.json and the extracted surfaces."""
+def finished_cases(root: Path = LONG) -> list[str]:
+    """The planned cases whose directory (under ``root``) holds a provenance.json and the extracted surfaces."""
     return [
         n
         for n, _ in planned_cases()
-        if (LONG / n / "provenance.json").is_file() and (LONG / n / "surface.json").is_file()
+        if (root / n / "provenance.json").is_file() and (root / n / "surface.json").is_file()
     ]
 
 
@@ -72,9 +72,9 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return {h: data[:, i] for i, h in enumerate(header)}
 
 
-def load_case(name: str) -> dict:
-    """Everything the analysis reads of one finished case (SI units)."""
-    d = LONG / name
+def load_case(name: str, root: Path = LONG) -> dict:
+    """Everything the analysis reads of one finished case under ``root`` (SI units)."""
+    d = root / name
     prov = json.loads((d / "provenance.json").read_text())
     surf = json.loads((d / "surface.json").read_text())
     scene = tomllib.loads((d / "scene.toml").read_text())
@@ -211,6 +211,7 @@ def end_wall_angle_fit(c: dict, xi_bounds: tuple[float, float] | None = None) ->
     cov = np.linalg.pinv(J.T @ J) * k * k
     err = np.sqrt(np.diag(cov))
     at_bound = bool(best.x[2] <= lo * 1.001 or best.x[2] >= hi * 0.999)
+    theta_m_at_bound = bool(best.x[0] <= 1e-6)
     dchi = const["chi2"] - chi2
     p_f = float(stats.chi2.sf(max(dchi, 0.0), 2)) if dof > 0 else float("nan")
     return {
@@ -221,6 +222,7 @@ def end_wall_angle_fit(c: dict, xi_bounds: tuple[float, float] | None = None) ->
         "s_theta_w": err[1],
         "s_xi": err[2],
         "xi_at_bound": at_bound,
+        "theta_m_at_bound": theta_m_at_bound,
         "chi2": chi2,
         "dof": dof,
         "p": p_value(chi2, dof),
@@ -282,11 +284,11 @@ def free_length(theta_m: float, theta_w: float, xi: float, tol_deg: float = 0.5)
     return 0.0 if ex <= tol_deg else 2 * xi * math.acosh(ex / tol_deg)
 
 
-def case_table(names: list[str] | None = None) -> list[dict]:
-    """The per-case results (SI units; angles in degrees)."""
+def case_table(names: list[str] | None = None, root: Path = LONG) -> list[dict]:
+    """The per-case results (SI units; angles in degrees) of the cases under ``root``."""
     out = []
-    for n in names or finished_cases():
-        c = load_case(n)
+    for n in finished_cases(root) if names is None else names:
+        c = load_case(n, root)
         out.append(
             {
                 "case": c,
@@ -328,23 +330,42 @@ def targets(r: dict) -> dict[str, tuple[float, float]]:
 
 
 def _identified(X: np.ndarray) -> np.ndarray:
-    """Which regressors vary among the rows of X (the constant always)."""
-    keep = np.ptp(X, axis=0) > 1e-12
+    """Which regressors the design varies among the rows of X (the constant always)."""
+    keep = np.ptp(X, axis=0) > 1e-9
     keep[0] = True
     return keep
 
 
+def design_inputs(name: str) -> dict[str, float]:
+    """The closure's inputs of a case as long.toml designs it (target fill, nominal speed): which
+    factors a set of cases varies is read from these, the regression uses the measured ones."""
+    raw = tomllib.loads(CAMPAIGN.read_text())
+    sw = dict(planned_cases())[name]
+    R = sw.get("drum.radius", raw["drum"]["radius"])
+    L = sw.get("drum.length", raw["drum"]["length"])
+    d = raw["material"]["particle_diameter"]
+    return {
+        "speed_fraction": sw.get("operation.critical_speed_fraction", raw["operation"].get("critical_speed_fraction")),
+        "fill": sw.get("operation.fill", raw["operation"]["fill"]),
+        "length_ratio": L / R,
+        "diameter_ratio": d / R,
+        "end_wall_friction": sw.get("dem.end_wall_friction", raw["dem"]["end_wall_friction"]),
+    }
+
+
 def fit_closure(rows: list[dict]) -> dict:
-    """The closure fitted across the cases: per output, the coefficients of ``TERMS`` (those the cases
-    do not vary are fixed at 0), their errors (scaled by sqrt(chi^2/dof) where > 1), chi^2, dof, p,
-    the cases supporting each coefficient (those off the base in that input) and the leave-one-case-out
-    prediction errors (a coefficient that only the left-out case identifies is fixed at 0)."""
+    """The closure fitted across the cases: per output, the coefficients of ``TERMS`` (those the
+    design does not vary among the cases are fixed at 0), their errors (scaled by sqrt(chi^2/dof)
+    where > 1), chi^2, dof, p, the cases supporting each coefficient (those off the base in that
+    input) and the leave-one-case-out prediction errors (a coefficient that only the left-out case
+    identifies is fixed at 0 in its refit)."""
     X = np.array([features(inputs_of(r["case"])) for r in rows])
     names = [r["case"]["name"] for r in rows]
-    base = X[0]
-    support = {t: [names[i] for i in range(len(rows)) if abs(X[i, j] - base[j]) > 1e-9] for j, t in enumerate(TERMS)}
+    D = np.array([features(design_inputs(n)) for n in names])
+    base = features(design_inputs("case000"))
+    support = {t: [names[i] for i in range(len(rows)) if abs(D[i, j] - base[j]) > 1e-9] for j, t in enumerate(TERMS)}
     support["1"] = names
-    keep = _identified(X)
+    keep = _identified(D)
     out = {"terms": list(TERMS), "cases": names, "support": support, "outputs": {}}
     ranges = {
         k: [min(inputs_of(r["case"])[k] for r in rows), max(inputs_of(r["case"])[k] for r in rows)] for k in INPUTS
@@ -362,7 +383,7 @@ def fit_closure(rows: list[dict]) -> dict:
         loo = []
         for i in range(len(rows)):
             m = np.arange(len(rows)) != i
-            k2 = _identified(X[m]) & keep
+            k2 = _identified(D[m]) & keep
             if m.sum() <= k2.sum():  # not enough cases left: fewest terms
                 k2 = np.zeros_like(keep)
                 k2[0] = True
@@ -412,7 +433,7 @@ def main(argv: list[str]) -> int:
             f"{c['name']}: V_DEM = {cl['V'] * 1e3:.3f} +- {cl['sV'] * 1e3:.3f} mm, V_eq2 = {e['V'] * 1e3:.3f} +- {e['sV'] * 1e3:.3f} mm, "
             f"chi2/dof(parabola) = {cl['chi2']:.1f}/{cl['dof']}, xi = {xi}, slip = {c['slip'].get('slip_ratio', float('nan')):.3f}"
         )
-    if len(rows) >= 3:
+    if len(rows) >= 2:
         cl = fit_closure(rows)
         for q in OUTPUTS:
             o = cl["outputs"][q]
