@@ -76,8 +76,8 @@ for r in rows:
     md("""## 0. Does the shell drive the bed?
 
 `jaxdrum._dem.slip.shell_slip` (in every provenance.json): the mean tangential velocity of the
-particles within one diameter of the shell over the middle half of the arc the bed covers, over
-omega r. 1 is no slip; the issue's warning was a long drum whose middle slipped on a smooth shell.
+particles within a band of the shell (1 d on a smooth shell; 2 d on the rough one, whose first bed
+layer lies on the fixed spheres) over the middle half of the arc the bed covers, over omega r. 1 is no slip; the issue's warning was a long drum whose middle slipped on a smooth shell.
 The first run of the base case and the mu_w = 0.2 case had a smooth shell (Coulomb friction 1.0, no
 fixed spheres; `fitting/data/dem/long_smooth/`, made with long.toml as of commit bf6bd5b: target fill
 0.30, dt = 0.15 t_R, 1 + 2 turns): their beds slipped, and the campaign was re-run on a rough shell
@@ -89,7 +89,7 @@ fixed spheres; `fitting/data/dem/long_smooth/`, made with long.toml as of commit
 for r in rows:
     s = r["case"]["slip"]
     print(f"{r['case']['name']} ({LABEL[r['case']['name']]}): slip ratio {s['slip_ratio']:.3f} +- {s['slip_ratio_sem']:.3f} "
-          f"({s['n']} particle-frames), shell ratio {s['shell_ratio']:.3f}")
+          f"({s['n']} particle-frames, band {s['band_diameters']:g} d), shell ratio {s['shell_ratio']:.3f}")
 worst = min(rows, key=lambda r: r["case"]["slip"]["slip_ratio"])
 print(f"lowest slip ratio: {worst['case']['slip']['slip_ratio']:.3f} ({worst['case']['name']}): "
       + ("the shell drives the bed (lag below 5 %)" if worst["case"]["slip"]["slip_ratio"] > 0.95 else "the bed lags the shell by more than 5 %"))"""),

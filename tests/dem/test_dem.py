@@ -344,7 +344,10 @@ def test_readme_dem_table_is_the_committed_data():
     surface.json, the dump's size), to the printed digits."""
     dem = Path(__file__).resolve().parents[2] / "fitting" / "data" / "dem"
     rows = _readme_dem_rows()
-    assert sorted(r[0].strip("`") for r in rows) == sorted(p.stem for p in dem.glob("*.toml"))
+    import tomllib
+
+    cases = [p.stem for p in dem.glob("*.toml") if "sweep" not in tomllib.loads(p.read_text())]  # not campaigns
+    assert sorted(r[0].strip("`") for r in rows) == sorted(cases)
     for case, fills, speed, n, dt, revs, frames, wall, rate, mb, ys, angle in rows:
         d = dem / case.strip("`")
         prov = json.loads((d / "provenance.json").read_text())

@@ -13,7 +13,10 @@ from it (azimuthal_profile.csv, axial_profile.csv, surface.json, figures). Needs
 
 A campaign scene (a ``[sweep]`` over DEM scenes, ``jaxdrum dem``'s campaigns) runs into the folder
 named after it, one case per directory, resumed (finished cases are skipped), on a local Dask
-cluster with ``--workers N``.
+cluster with ``--workers N``. long.toml (the long drums of notebooks/axial_validation.ipynb) is one:
+its dumps are not committed (.gitignore), the rest of each case is; a case not yet in long/ is one
+this command has still to run (``nice -n 19`` on a shared machine), and
+``python long_analysis.py --write`` then refits the closure of ``jaxdrum predict``.
 """
 
 from __future__ import annotations
