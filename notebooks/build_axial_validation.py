@@ -177,16 +177,21 @@ One factor at a time: xi against d (at fixed d = 3 mm, xi / d compared across R 
 against R (R = 13 d and 20 d), against the end-wall friction (0.2 and 0.6). The free length is
 the drum length whose midpoint angle exceeds theta_m by less than 0.5 degree under the fitted law,
 L_free = 2 xi arccosh((theta_w - theta_m) / 0.5 deg)."""),
-    code("""def xi_of(name):
+    code("""def identified(w):
+    return w is not None and not w["xi_at_bound"] and not w["theta_m_at_bound"]
+
+def xi_of(name):
     r = byname.get(name)
-    if r is None or r["wall"] is None:
+    if r is None or not identified(r["wall"]):
         return None
     return r["wall"]["xi"] / r["case"]["d"], r["wall"]["s_xi"] / r["case"]["d"]
 
 def compare(a, b, what):
     xa, xb = xi_of(a), xi_of(b)
     if xa is None or xb is None:
-        print(f"{what}: not both cases finished ({a}, {b})"); return
+        why = [n for n in (a, b) if n not in byname]
+        print(f"{what}: " + (f"not finished: {', '.join(why)}" if why else "xi not identified in " + ", ".join(n for n in (a, b) if xi_of(n) is None)
+              + " (the law runs to its bound: no end-wall excess resolved)")); return
     z = (xb[0] - xa[0]) / math.hypot(xa[1], xb[1])
     print(f"{what}: xi = {xa[0]:.2f} +- {xa[1]:.2f} d ({a}) -> {xb[0]:.2f} +- {xb[1]:.2f} d ({b}), difference {z:+.1f} sigma")
 
@@ -205,6 +210,10 @@ print(f"{'case':8s} {'':9s} {'theta_w - theta_m (deg)':>24s} {'L_free (d)':>10s}
 for r in rows:
     c, w = r["case"], r["wall"]
     if w is None:
+        continue
+    if not identified(w):
+        print(f"{c['name']:8s} {LABEL[c['name']]:9s} {'not identified':>24s} {'-':>10s} {c['L'] / c['d']:5.1f} "
+              f"{'(constant angle: chi2/dof ' + format(w['const_chi2'] / w['const_dof'], '.2f') + ', p = ' + format(w['const_p'], '.2g') + ')':>12s}")
         continue
     lf = la.free_length(w["theta_m"], w["theta_w"], w["xi"]) / c["d"]
     print(f"{c['name']:8s} {LABEL[c['name']]:9s} {w['theta_w'] - w['theta_m']:24.2f} {lf:10.1f} {c['L'] / c['d']:5.1f} {'yes' if c['L'] / c['d'] >= lf else 'no':>12s}")"""),
