@@ -270,6 +270,30 @@ finished and the notebook is re-executed)."""),
 print(f"process time {time.process_time() - T_START:.0f} s")"""),
 ]
 
+cells.append(
+    md("""## Reading (5 of the 9 cases: base, mu_w 0.2, 60 %, fill 0.2, L = 30 d; the others to come)
+
+* **The shell.** On a smooth shell (friction 1.0) the long bed slipped (slip ratio 0.50-0.52, its
+  middle at 14 degrees); on the rough shell it is driven (0.946-0.986).
+* **Eq. [2] over-predicts V_disp.** The DEM's V_disp (Chou-Lee) is 0.22-0.52 of Eq. [2]'s from the
+  mid-length cross-section in every case (z = -1.2 to -2.6; chi^2 = 18.2 for 5 cases, p = 0.0027:
+  rejected). The DEM's axial profile is consistent with a parabola (chi^2/dof 0.11-0.24, the
+  extraction's sigmas are generous), but with a curvature 2-5 times below Eq. [2]'s; the cosh shape
+  does not fit it better (Delta chi^2 <= 1.0).
+* **The end-wall law fits the local angle**, better than a constant in 3 of 5 cases (p < 0.01), rejected
+  in none: an excess of 2-5 degrees at the walls over theta_m decaying over xi = 4.9 +- 6.2 d (base),
+  6.5 +- 8.4 d (fill 0.2), 6.5 +- 53 d (60 %); pooled 5.5 +- 5.0 d. At end-wall friction 0.2 no excess
+  is resolved (a constant angle fits, p = 0.76): the excess grows with the end-wall friction; its
+  scaling with R (and so with d at fixed R / d) waits for the R = 20 d case. At L = 30 d xi and
+  theta_m are not separable.
+* **Free middle.** With these xi the midpoint angle is within 0.5 degree of theta_m for L >= 28-39 d,
+  so the 40 d drums' middles are (just) free of the end walls; the 70 d case will test it.
+* **The closure** has as many coefficients as cases (0 dof), each slope supported by one case; its
+  leave-one-case-out RMS errors are 0.014 R for V_disp (as large as V_disp itself), 0.05-0.15 R for the
+  shoulder and toe, 5.2 degrees for the angle: a closure for interpolation inside the finished
+  cases' range only, which `jaxdrum predict` enforces."""),
+)
+
 nb = nbf.v4.new_notebook()
 nb["cells"] = cells
 nb["metadata"]["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
