@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def azimuthal_area(radius, length):
@@ -38,7 +40,9 @@ def fit_chou_lee(z, y, length, weights=None):
     Returns (y_c in m, alpha_z in 1/m). Linear in the two unknowns, so the normal equations are
     solved exactly; differentiable in z, y and length.
     """
-    w = jnp.ones_like(y) if weights is None else weights
-    basis = jnp.stack([jnp.ones_like(z), 0.5 * (z - length / 2) ** 2], axis=-1) * jnp.sqrt(w)[:, None]
-    coef = jnp.linalg.solve(basis.T @ basis, basis.T @ (y * jnp.sqrt(w)))
+    # NumPy for NumPy inputs (the figure of ``jaxdrum run``: no eager XLA operation to compile)
+    xp = jnp if any(isinstance(v, jax.Array) for v in (z, y, length, weights)) else np
+    w = xp.ones_like(y) if weights is None else weights
+    basis = xp.stack([xp.ones_like(z), 0.5 * (z - length / 2) ** 2], axis=-1) * xp.sqrt(w)[:, None]
+    coef = xp.linalg.solve(basis.T @ basis, basis.T @ (y * xp.sqrt(w)))
     return coef[0], coef[1]

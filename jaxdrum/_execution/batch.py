@@ -45,7 +45,7 @@ import jax
 import numpy as np
 
 from .._inputs.params import INPUT_FIELDS, Inputs
-from .exported import load_or_export
+from .exported import load_or_compile, load_or_export, named
 
 #: lanes per device in a re-solve of the lanes the primary program left unsolved (one compiled
 #: shape). One: no hard lane waits for another (the fastest in benchmarks of 1, 2, 4 and 8 lanes)
@@ -106,22 +106,34 @@ def lane_program(fn, spec, key_parts: tuple, n_devices: int):
     like ``spec``: ``jax.ShapeDtypeStruct`` leaves for *one* device's lanes) as a jitted program
     over ``n_devices`` times as many lanes, ``shard_map``-ped over the lane axis of the first
     ``n_devices`` local devices, each device running the same program on its own lanes. The
-    program is loaded from the store of exported programs under ``key_parts`` (the static
-    options and shapes; ``jaxdrum._execution.exported``) where a warm process finds it, else exported
-    (and stored). Every device runs the one-device program; for the driver's programs a lane's
+    compiled program is loaded from the store of compiled programs under ``key_parts`` (the
+    static options and shapes; ``jaxdrum._execution.exported.load_or_compile``) where a warm
+    process finds it, else compiled from the exported program (loaded, or exported and stored)
+    and stored; it takes exactly ``n_devices`` times ``spec``'s lanes. Every device runs the one-device program; for the driver's programs a lane's
     bits were measured not to depend on ``n_devices`` (``tests/test_batch.py``), but XLA compiles
     the ``shard_map``-ped call as a module of its own and need not round alike: ``fitting``'s
     objective gives a Jacobian that differs in the last bits on two devices (measured), so the
     ensembles run it on one. Shared by the driver and by ``fitting``'s ensembles."""
-    fn = load_or_export(fn, spec, *key_parts)
-    if n_devices == 1:
-        return jax.jit(fn)
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    devices = jax.local_devices()[:n_devices]
 
-    mesh = Mesh(np.array(jax.local_devices()[:n_devices]), ("batch",))
-    part = PartitionSpec("batch")
-    sharded = jax.shard_map(fn, mesh=mesh, in_specs=part, out_specs=part, check_vma=False)
-    return jax.jit(sharded, in_shardings=NamedSharding(mesh, part), out_shardings=NamedSharding(mesh, part))
+    def build(name: str):
+        program = named(load_or_export(fn, spec, *key_parts), name)
+        if n_devices == 1:
+            return jax.jit(program)
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        mesh = Mesh(np.array(devices), ("batch",))
+        part = PartitionSpec("batch")
+        sharded = named(jax.shard_map(program, mesh=mesh, in_specs=part, out_specs=part, check_vma=False), name)
+        return jax.jit(sharded, in_shardings=NamedSharding(mesh, part), out_shardings=NamedSharding(mesh, part))
+
+    if n_devices == 1:
+        call_spec = spec
+    else:
+        call_spec = jax.tree_util.tree_map(
+            lambda s: jax.ShapeDtypeStruct((s.shape[0] * n_devices, *s.shape[1:]), s.dtype), spec
+        )
+    return load_or_compile(build, call_spec, key_parts, devices)
 
 
 @functools.cache

@@ -27,6 +27,25 @@ the process, every time.
 Files are written atomically (a temporary file renamed into place), so concurrent processes (the
 workers of a cluster sharing a file system) never read a partial program; an unreadable file is
 traced and written again.
+
+**Compiled programs** (``load_or_compile``). Loading an exported program still costs its lowering
+(the stored module is parsed and inlined into a new one, whose hash is the persistent cache's
+key: 0.5-0.9 s for the primary program) before the cache returns the executable. So the XLA
+executable compiled from it is stored too, in ``jaxdrum-exported/executables/``
+(``jax.experimental.serialize_executable``), named by the program's key, the devices it runs on
+and the host's CPU (the model name and instruction-set flags of ``/proc/cpuinfo``: an executable
+holds machine code for the CPU that compiled it, and a cache shared by the workers of a cluster
+may be read by another CPU); a warm process deserialises it (about 0.1-0.4 s) and skips the
+lowering and the cache lookup (first registering the LAPACK kernels of XLA's CPU custom calls,
+which JAX otherwise does while lowering). CPU devices only: the GPU path was never measured
+here, and runs as before. Only executables compiled in this process are stored: XLA's CPU
+client serialises an executable that was itself read from the persistent cache without its
+kernels, so the compile that stores one names its module by the stored file (another key in the
+persistent cache, the same program), and one that hits the persistent cache all the same is not
+stored. The bits are those of the
+same compile (one executable, serialised and read back). Like the persistent cache, the store
+is trusted: an executable file holds machine code (and a pickle), so a cache directory must not
+be writable by anyone one would not let run code.
 """
 
 from __future__ import annotations
@@ -35,8 +54,10 @@ import dataclasses
 import functools
 import hashlib
 import os
+import pickle
 import sys
 import tempfile
+import threading
 import types
 from collections.abc import Callable
 from pathlib import Path
@@ -50,6 +71,12 @@ _PACKAGES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "lineax")
 #: what this process did per program key: "loaded" (from disk), "exported" (traced and stored),
 #: "traced" (no store) or "not exportable" (run as traced); the tests and the benchmark read it
 EVENTS: dict[str, str] = {}
+#: what this process did per compiled program (``load_or_compile``), by its file name stem:
+#: "loaded" (an executable from disk), "compiled" (compiled and stored) or "not stored" (compiled,
+#: where it cannot be serialised or written)
+EXECUTABLES: dict[str, str] = {}
+#: the subdirectory of ``SUBDIR`` holding the compiled programs
+EXEC_SUBDIR = "executables"
 
 
 @functools.cache
@@ -315,14 +342,126 @@ def load_or_export(fn: Callable, args_spec, *key_parts) -> Callable:
     if path is None:
         EVENTS[key] = "traced"
         return exp.call
-    blob = exp.serialize()
+    _write_atomic(path, exp.serialize(), key)
+    EVENTS[key] = "exported"
+    return exp.call
+
+
+def _write_atomic(path: Path, blob: bytes, stem: str) -> bool:
+    """Write ``blob`` to ``path`` through a temporary file renamed into place; False on failure."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key}.")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{stem}.")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(blob)
         os.replace(tmp, path)
+        return True
     except OSError:
         Path(tmp).unlink(missing_ok=True)
-    EVENTS[key] = "exported"
-    return exp.call
+        return False
+
+
+def named(fn: Callable, name: str) -> Callable:
+    """``fn`` under another ``__name__`` (what ``jax.jit`` names its module by)."""
+
+    def call(*args, **kwargs):
+        return fn(*args, **kwargs)
+
+    call.__name__ = call.__qualname__ = name
+    return call
+
+
+class _Hits(threading.local):
+    n = 0
+
+
+@functools.cache
+def _cache_hits() -> _Hits:
+    """Persistent-cache hits per thread (``jax.monitoring``'s ``cache_hits`` events, which JAX
+    records in the compiling thread)."""
+    hits = _Hits()
+
+    def listen(event: str, **kwargs) -> None:
+        if event == "/jax/compilation_cache/cache_hits":
+            hits.n += 1
+
+    jax.monitoring.register_event_listener(listen)
+    return hits
+
+
+@functools.cache
+def _host_digest() -> str:
+    """The CPU an executable's machine code is for: the model name and instruction-set flags of
+    ``/proc/cpuinfo`` (where there is one) and the machine type."""
+    import platform
+
+    h = hashlib.sha256(platform.machine().encode())
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        text = platform.processor()
+    for line in text.splitlines():
+        if line.startswith(("model name", "flags", "Features", "CPU part")):
+            h.update(line.encode())
+            if line.startswith(("flags", "Features")):
+                break  # (one core's: every core of a host reports the same)
+    return h.hexdigest()
+
+
+def load_or_compile(build: Callable[[str], Callable], call_spec, key_parts: tuple, devices) -> Callable:
+    """The compiled program ``build(name)`` (a jitted function of one positional argument shaped
+    like ``call_spec``, a pytree of ``jax.ShapeDtypeStruct``, whose module is named ``name``: jit
+    ``named(fn, name)``) running on ``devices``: the executable
+    stored under ``key_parts`` (the key of ``program_key``) and the devices where a warm process
+    finds it (no trace, no lowering), else ``build()`` lowered and compiled now (bypassing the
+    persistent cache, module docstring) and stored. ``build`` runs only where nothing is stored.
+    Without a compilation cache directory, or where the key cannot be digested, returns
+    ``build``'s jitted function itself (compiled on its first call). The result takes exactly the
+    shapes of ``call_spec``."""
+    key = program_key(*key_parts)
+    d = store_dir()
+    devices = tuple(devices)
+    if key is None or d is None or any(dv.platform != "cpu" for dv in devices):
+        return build("jaxdrum_program")
+    h = hashlib.sha256(key.encode())
+    h.update(_host_digest().encode())
+    h.update(repr([(dv.platform, dv.device_kind, dv.id) for dv in devices]).encode())
+    h.update(os.environ.get("XLA_FLAGS", "").encode())  # (compile options)
+    stem = h.hexdigest()[:32]
+    path = d / EXEC_SUBDIR / f"{stem}.xlaexec"
+    from jax.experimental import serialize_executable
+
+    if path.is_file():
+        try:
+            from jax._src.lax import linalg
+
+            # the LAPACK kernels of XLA's CPU custom calls (lineax's LU), which JAX registers
+            # when it lowers a program; an executable run before that crashes
+            linalg.initialize_lapack()
+            blob, in_tree, out_tree = pickle.loads(path.read_bytes())
+            compiled = serialize_executable.deserialize_and_load(
+                blob, in_tree, out_tree, execution_devices=list(devices)
+            )
+            EXECUTABLES[stem] = "loaded"
+            EVENTS.setdefault(key, "loaded")
+            return compiled
+        except Exception:  # noqa: BLE001 - a truncated or foreign file: compile and write it again
+            pass
+    # a fresh executable (module docstring): a module named by the stored program's name makes the
+    # persistent cache's key another than a plain jit's of the same program and than that of any
+    # other source tree; a hit all the same (this program compiled by a process whose store write
+    # failed) is run, not stored
+    jitted = build(f"jaxdrum_{stem}")
+    hits = _cache_hits()
+    before = hits.n
+    compiled = jitted.lower(call_spec).compile()
+    if hits.n != before:
+        EXECUTABLES[stem] = "not stored"
+        return compiled
+    try:
+        blob = pickle.dumps(serialize_executable.serialize(compiled), protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception:  # noqa: BLE001 - what XLA cannot serialise runs as compiled, not stored
+        EXECUTABLES[stem] = "not stored"
+        return compiled
+    EXECUTABLES[stem] = "compiled" if _write_atomic(path, blob, stem) else "not stored"
+    return compiled

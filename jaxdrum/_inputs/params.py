@@ -145,7 +145,10 @@ def bulk_density(inputs: Inputs):
 def basal_pressure(inputs: Inputs):
     """P0 = rho_b g h0 cos(theta0) (Pa), the lithostatic pressure at the base of the flowing layer."""
     h0 = inputs.layer_depth * inputs.particle_diameter
-    return bulk_density(inputs) * inputs.gravity * h0 * jnp.cos(jnp.deg2rad(inputs.repose_angle))
+    # NumPy for NumPy inputs (the validity warnings, the figures: no eager XLA operation to
+    # compile; cos and deg2rad give the same bits there), jnp for traced ones
+    xp = jnp if isinstance(inputs.repose_angle, jax.Array) else np
+    return bulk_density(inputs) * inputs.gravity * h0 * xp.cos(xp.deg2rad(inputs.repose_angle))
 
 
 def Lambda(inputs: Inputs):
@@ -239,6 +242,16 @@ def _chord_distance_np(alpha: np.ndarray) -> np.ndarray:
     return 0.5 * (lo + hi)
 
 
+def _slope_from_rhs_np(c: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """``jaxdrum._solve.slope.slope_from_rhs`` in NumPy (dimensionless): the real root s of
+    (s - mu)(1 + s^2) = c by the hyperbolic Cardano formula, without an eager XLA operation
+    (NumPy's sinh and arcsinh may differ from XLA's in the last bit)."""
+    p = 1.0 - mu * mu / 3.0
+    q = -2.0 * mu**3 / 27.0 - 2.0 * mu / 3.0 - c
+    t = -2.0 * np.sqrt(p / 3.0) * np.sinh(np.arcsinh(1.5 * q / p * np.sqrt(3.0 / p)) / 3.0)
+    return t + mu / 3.0
+
+
 def validity_warnings(inputs: Inputs) -> list[tuple[str, ...]]:
     """Where the Zik surface model is outside its range of validity, per case (NumPy, eager).
 
@@ -266,8 +279,6 @@ def validity_warnings(inputs: Inputs) -> list[tuple[str, ...]]:
       is not flagged: the low-speed breakdown is intermittent avalanching, flagged by ``slumping``.
     - ``coarse_particles``: 2R / d < ``MIN_DRUM_PARTICLES`` (a heuristic chosen here).
     """
-    from .._solve.slope import slope_from_rhs
-
     a = {f: np.atleast_1d(np.asarray(getattr(inputs, f), float)) for f in INPUT_FIELDS}
     n = max(v.shape[0] for v in a.values())
     a = {f: np.broadcast_to(v, (n,)) for f, v in a.items()}
@@ -278,7 +289,7 @@ def validity_warnings(inputs: Inputs) -> list[tuple[str, ...]]:
         h0 = a["layer_depth"] * a["particle_diameter"]
         R, alpha = a["radius"], a["fill"]
         d_c = _chord_distance_np(np.clip(alpha, 0.0, 1.0))
-        s_mid = np.asarray(slope_from_rhs((1.0 - d_c**2) / lam, a["friction"]))
+        s_mid = _slope_from_rhs_np((1.0 - d_c**2) / lam, a["friction"])
         flags = {
             "slumping": fr < REGIME_BOUNDS[0],
             "cataracting": (fr >= REGIME_BOUNDS[2]) & (fr < 1.0),

@@ -22,16 +22,20 @@ from .._solve import SolverSettings
 
 @functools.cache
 def _curve_program(tier: int, n_points: int, settings, model, n_k: int):
-    """The jitted ``surface_curve_at`` of one tier, from the store of exported programs
-    (``jaxdrum._execution.exported``) where a warm process finds it, so a figure does not trace diffrax."""
-    from .._execution.exported import load_or_export
+    """The compiled ``surface_curve_at`` of one tier, from the store of compiled and exported
+    programs (``jaxdrum._execution.exported``) where a warm process finds it, so a figure neither
+    traces diffrax nor lowers its program."""
+    from .._execution.exported import load_or_compile, load_or_export, named
 
     def curve(a):
         return surface_curve_at(a["d"], a["Lambda"], a["mu"], tier, n_points, settings, model, a["k"])
 
     scalar = jax.ShapeDtypeStruct((), np.float64)
     spec = {"d": scalar, "Lambda": scalar, "mu": scalar, "k": jax.ShapeDtypeStruct((n_k,), np.float64)}
-    return jax.jit(load_or_export(curve, spec, "surface_curve_at", tier, n_points, settings, model, n_k))
+    key = ("surface_curve_at", tier, n_points, settings, model, n_k)
+    return load_or_compile(
+        lambda name: jax.jit(named(load_or_export(curve, spec, *key), name)), spec, key, jax.devices()[:1]
+    )
 
 
 def _curve_at(d, lam, mu, tier, n_points, settings, model, k):
