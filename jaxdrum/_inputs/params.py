@@ -299,4 +299,9 @@ def validity_warnings(inputs: Inputs) -> list[tuple[str, ...]]:
             "steep_surface": np.degrees(np.arctan(s_mid)) > STEEP_ANGLE_DEG,
             "coarse_particles": 2.0 * R < MIN_DRUM_PARTICLES * a["particle_diameter"],
         }
-    return [tuple(code for code, flag in flags.items() if flag[i]) for i in range(n)]
+    # one bit per code, then one tuple per distinct combination (a few), not a loop over cases
+    codes = list(flags)
+    bits = sum(np.asarray(flags[c], np.int64) << j for j, c in enumerate(codes))
+    uniq, inverse = np.unique(np.broadcast_to(bits, (n,)), return_inverse=True)
+    combos = [tuple(c for j, c in enumerate(codes) if int(u) >> j & 1) for u in uniq.tolist()]
+    return [combos[i] for i in inverse.ravel().tolist()]
