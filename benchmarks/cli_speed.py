@@ -9,7 +9,8 @@ It prints the machine, then:
 
 1. **SciPy baseline**, as ``benchmarks/work_precision.py`` measures it: ``tests/reference.py``'s
    ``reference_surface`` (solve_ivp DOP853 + brentq) at rtol 1e-9 (the matched accuracy of the
-   committed work-precision run) on the first 32 of its cases (``work_precision.cases``, seed 0),
+   committed work-precision run) on the first 32 of its cases (``work_precision.cases``, seed 0,
+   repeated here as ``_cases``),
    the best of 2 per case, the median over cases.
 2. **A case-table sweep through ``jaxdrum run``**: 10^5 zipped cases (speed 1-85 % of critical,
    fill 0.1-0.8, mu 0.05-0.9; case 1 at granular viscosity 2 Pa s, so that it needs the fallback
@@ -44,13 +45,27 @@ EXE = [sys.executable, "-m", "jaxdrum.cli"]
 KEYS = ("operation.critical_speed_fraction", "operation.fill", "material.friction", "material.granular_viscosity")
 
 
+def _cases(n: int, seed: int = 0):
+    """``work_precision.cases``: n physical cases, Table I material, speed 1-85 % of critical
+    (log-uniform), fill 0.1-0.8, mu 0.05-0.9; as (Lambda, mu, fill) arrays. (Repeated here:
+    work_precision.py imports names the layout of issue 22 removed.)"""
+    import jaxdrum
+
+    rng = np.random.default_rng(seed)
+    base = jaxdrum.Inputs()
+    omega_c = np.sqrt(float(base.gravity) / float(base.radius))
+    frac = np.exp(rng.uniform(np.log(0.01), np.log(0.85), n))
+    arrays = {f: np.full(n, float(getattr(base, f))) for f in jaxdrum.INPUT_FIELDS}
+    arrays.update(speed=frac * omega_c, friction=rng.uniform(0.05, 0.9, n), fill=rng.uniform(0.1, 0.8, n))
+    inputs = jaxdrum.Inputs(**arrays)
+    return np.asarray(jaxdrum.Lambda(inputs)), arrays["friction"], arrays["fill"]
+
+
 def scipy_baseline(n: int = 32) -> float:
     sys.path.insert(0, str(ROOT / "tests"))
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     import reference  # tests/reference.py, written independently of jaxdrum
-    import work_precision as wp
 
-    Lam, mu, a = (np.asarray(v) for v in wp.dimensionless(wp.cases(64)))
+    Lam, mu, a = _cases(64)
     times = []
     for i in range(n):
         ts = []

@@ -370,3 +370,48 @@ def test_use_host_devices_rejects_bad_counts(monkeypatch):
     monkeypatch.delenv("JAXDRUM_DEVICES")
     # the backend of this process is running: nothing changes, the count is reported
     assert jaxdrum.use_host_devices(4) == jax.local_device_count()
+
+
+# --------------------------------------------------------------------------- compiled executables
+_EXEC_CHILD = r"""
+import json, sys
+import jax
+import jax.numpy as jnp
+import numpy as np
+import jaxdrum
+from jaxdrum._execution import exported as _exported
+
+_exported.store_dir = lambda: __import__("pathlib").Path(sys.argv[1])
+spec = {"a": jax.ShapeDtypeStruct((3, 3), np.float64), "b": jax.ShapeDtypeStruct((3,), np.float64)}
+f = lambda d: {"x": jnp.linalg.solve(d["a"], d["b"])}  # LAPACK's LU: a custom call
+prog = _exported.load_or_compile(lambda name: jax.jit(_exported.named(f, name)), spec, ("test-solve",), jax.devices()[:1])
+a = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+x = np.asarray(prog({"a": a, "b": np.array([1.0, 2.0, 3.0])})["x"])
+print(json.dumps({"x": x.tolist(), "events": sorted(_exported.EXECUTABLES.values())}))
+"""
+
+
+def test_compiled_executables_are_stored_and_loaded_by_another_process(tmp_path):
+    """``load_or_compile`` stores the executable it compiles; a second process deserialises it
+    (no trace, no lowering) and runs it, a LAPACK custom call included (whose kernels JAX
+    registers only while lowering), with the same bits; a corrupt file is compiled again."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    run = lambda: json.loads(  # noqa: E731
+        subprocess.run(
+            [sys.executable, "-c", _EXEC_CHILD, str(tmp_path)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+            check=True,
+        ).stdout.splitlines()[-1]
+    )
+    first, second = run(), run()
+    assert first["events"] == ["compiled"] and second["events"] == ["loaded"], (first, second)
+    assert first["x"] == second["x"]
+    a = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+    np.testing.assert_allclose(a @ np.array(second["x"]), [1.0, 2.0, 3.0], rtol=1e-14)
+    (stored,) = (tmp_path / _exported.EXEC_SUBDIR).iterdir()
+    stored.write_bytes(b"truncated")
+    assert run()["events"] == ["compiled"]
