@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import InputError
+from .._inputs.params import critical_speed
 
 _FILE = Path(__file__).with_name("closure.json")
 
@@ -133,7 +134,7 @@ def closure_inputs(radius, length, speed, fill, particle_diameter, end_wall_fric
     """
     R = jnp.asarray(radius, dtype=jnp.float64)
     return {
-        "speed_fraction": speed / jnp.sqrt(gravity / R),
+        "speed_fraction": speed / critical_speed(R, jnp.asarray(gravity, dtype=jnp.float64)),
         "fill": jnp.asarray(fill, dtype=jnp.float64),
         "length_ratio": length / R,
         "diameter_ratio": particle_diameter / R,
