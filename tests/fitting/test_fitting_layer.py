@@ -4,9 +4,20 @@ The known answer: a cross-section and a layer profile (h and the surface velocit
 ``jaxdrum.layer_profile`` at known (chi, mu_w) of the ``flowing_layer`` model plus Gaussian noise
 of the stated sigmas; the fit must recover both parameters within 3 of its standard errors, with
 chi^2 / dof near 1. A model without a layer and a malformed CSV are refused in one line.
+
+Costs (the file took 5 min cold on the loaded 2-core machine): one compiled fit shared by every test
+(module fixture), the layer program compiled once (``_layer_fn``), both at ``SETTINGS``: tier 1's
+scheme (Tsit5, 72 fixed steps) as the primary and no fallback tiers. Every lane of this drum is
+solved by tier 1 with the default settings (benchmarks/results/model_cost.md), so the fit is the
+same to 1e-15, but the adaptive Kvaerno5 tier under reverse mode is most of the compile (111 s ->
+26 s). The refusals run on files written without any solve (``plain``) and check that nothing is
+traced.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -18,6 +29,7 @@ from jaxdrum import InputError
 R, L, D = 0.06, 0.02, 0.003
 TRUE = {"rheology_coefficient": 2.7, "end_wall_friction": 0.6}
 SIG_XS, SIG_H, SIG_U = 0.3 * D, 0.3 * D, 0.04
+SETTINGS = jaxdrum.SolverSettings(n_steps=72, fallback=None)
 
 
 def _inputs(**kw):
@@ -33,11 +45,17 @@ def _inputs(**kw):
     return x.as_arrays()
 
 
-def _layer(x):
+@functools.cache
+def _layer_fn():
     import jax
 
-    fn = jax.jit(lambda x: {k: v for k, v in jaxdrum.layer_profile(x, n_points=401).items() if k != "surface"})
-    return {k: np.asarray(v) for k, v in fn(x).items()}
+    return jax.jit(
+        lambda x: {k: v for k, v in jaxdrum.layer_profile(x, SETTINGS, n_points=401).items() if k != "surface"}
+    )
+
+
+def _layer(x):
+    return {k: np.asarray(v) for k, v in _layer_fn()(x).items()}
 
 
 def _write(tmp_path, seed=3):
@@ -89,9 +107,30 @@ def files(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """A cross-section and a layer profile written without solving anything (for the refusals)."""
+    d = tmp_path_factory.mktemp("layer_plain")
+    x = np.linspace(-0.04, 0.04, 9)
+    (d / "xs.csv").write_text(
+        "x,y,sigma\n" + "".join(f"{float(a)!r},{float(0.3 * a - 0.02)!r},{SIG_XS!r}\n" for a in x)
+    )
+    (d / "layer.csv").write_text("xi,h,sigma_h\n" + "".join(f"{float(a)!r},0.01,{SIG_H!r}\n" for a in x / 2))
+    return d
+
+
+@pytest.fixture
+def traces_nothing():
+    from jaxdrum._trace import TRACE_COUNTS
+
+    before = dict(TRACE_COUNTS)
+    yield
+    assert dict(TRACE_COUNTS) == before
+
+
+@pytest.fixture(scope="module")
 def joint(files):
     cal = fitting.parse_calibration(_data(files, fields=["h", "u_surface"]), base_dir=files)
-    return fitting.fit(cal)
+    return fitting.fit(dataclasses.replace(cal, settings=SETTINGS))
 
 
 def test_joint_fit_recovers_the_parameters(joint):
@@ -120,14 +159,15 @@ def test_layer_residuals_are_the_model_minus_the_data(joint, files):
     np.testing.assert_allclose(joint.layer_residuals[0]["h"], np.interp(xi, xi_m, lp["h"]) - h, atol=2e-3 * D)
 
 
-def test_a_model_without_a_layer_is_refused(files):
+def test_a_model_without_a_layer_is_refused(plain, traces_nothing):
     with pytest.raises(InputError) as err:
-        fitting.parse_calibration(_data(files, model="zik"), base_dir=files)
+        fitting.parse_calibration(_data(plain, model="zik"), base_dir=plain)
     msg = str(err.value)
     assert "\n" not in msg and "layer_profile" in msg and "'zik'" in msg and "flowing_layer, taberlet" in msg
 
 
-def test_the_cli_refuses_it_with_exit_2_and_writes_nothing(files, tmp_path):
+def test_the_cli_refuses_it_with_exit_2_and_writes_nothing(plain, tmp_path):
+    files = plain
     import subprocess
     import sys
 
@@ -157,19 +197,19 @@ def test_the_cli_refuses_it_with_exit_2_and_writes_nothing(files, tmp_path):
         ("xi,h,sigma_h\n0.5,0.01,0.001\n0.0,0.01,0.001\n", ":2: xi = 0.5 m is off the chord"),
     ],
 )
-def test_a_malformed_layer_csv_is_refused(files, tmp_path, text, where):
+def test_a_malformed_layer_csv_is_refused(plain, traces_nothing, tmp_path, text, where):
     import shutil
 
-    shutil.copy(files / "xs.csv", tmp_path / "xs.csv")
+    shutil.copy(plain / "xs.csv", tmp_path / "xs.csv")
     (tmp_path / "layer.csv").write_text(text)
     with pytest.raises(InputError) as err:
         fitting.parse_calibration(_data(tmp_path), base_dir=tmp_path)
     assert where in str(err.value) and "layer.csv" in str(err.value) and "\n" not in str(err.value)
 
 
-def test_fields_are_checked(files):
+def test_fields_are_checked(plain, traces_nothing):
     with pytest.raises(InputError, match=r"fields: 'u_top' is not a layer quantity"):
-        fitting.parse_calibration(_data(files, fields=["h", "u_top"]), base_dir=files)
+        fitting.parse_calibration(_data(plain, fields=["h", "u_top"]), base_dir=plain)
 
 
 def test_write_fit_writes_the_layer_figure_and_fit_json(joint, tmp_path):
