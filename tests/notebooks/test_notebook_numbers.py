@@ -488,7 +488,12 @@ def test_flowing_layer_notebook_layer_fit_h_chi2():
         }
     )
     x = jax.tree_util.tree_map(lambda v: v[0], scene.inputs())
-    lp = jax.jit(lambda x: {k: v for k, v in jaxdrum.layer_profile(x).items() if k != "surface"})(x)
+    # tier 1's scheme (Tsit5, 72 fixed steps) as the primary, no fallback: this drum's lanes are all
+    # solved there with the defaults (benchmarks/results/model_cost.md), and the adaptive tier is most
+    # of the compile; status 0 says the error estimate met 1e-8 R without it
+    settings = jaxdrum.SolverSettings(n_steps=72, fallback=None)
+    lp = jax.jit(lambda x: {k: v for k, v in jaxdrum.layer_profile(x, settings).items() if k != "surface"})(x)
+    assert int(lp["status"]) == 0
     P = np.c_[np.asarray(lp["x"]), np.asarray(lp["y"])]
     c = P[-1] - P[0]
     xi_m = (P - 0.5 * (P[0] + P[-1])) @ (c / np.hypot(*c))
