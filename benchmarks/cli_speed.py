@@ -45,20 +45,12 @@ EXE = [sys.executable, "-m", "jaxdrum.cli"]
 KEYS = ("operation.critical_speed_fraction", "operation.fill", "material.friction", "material.granular_viscosity")
 
 
-def _cases(n: int, seed: int = 0):
-    """``work_precision.cases``: n physical cases, Table I material, speed 1-85 % of critical
-    (log-uniform), fill 0.1-0.8, mu 0.05-0.9; as (Lambda, mu, fill) arrays. (Repeated here:
-    work_precision.py imports names the layout of issue 22 removed.)"""
-    import jaxdrum
+def _cases(n: int):
+    """``work_precision.cases`` (seed 0) as dimensionless (Lambda, mu, fill) arrays."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import work_precision as wp
 
-    rng = np.random.default_rng(seed)
-    base = jaxdrum.Inputs()
-    omega_c = np.sqrt(float(base.gravity) / float(base.radius))
-    frac = np.exp(rng.uniform(np.log(0.01), np.log(0.85), n))
-    arrays = {f: np.full(n, float(getattr(base, f))) for f in jaxdrum.INPUT_FIELDS}
-    arrays.update(speed=frac * omega_c, friction=rng.uniform(0.05, 0.9, n), fill=rng.uniform(0.1, 0.8, n))
-    inputs = jaxdrum.Inputs(**arrays)
-    return np.asarray(jaxdrum.Lambda(inputs)), arrays["friction"], arrays["fill"]
+    return tuple(np.asarray(v) for v in wp.dimensionless(wp.cases(n)))
 
 
 def scipy_baseline(n: int = 32) -> float:

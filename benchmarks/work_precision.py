@@ -55,9 +55,10 @@ import numpy as np  # noqa: E402
 import jaxdrum  # noqa: E402
 from jaxdrum import (  # noqa: E402
     SolverSettings,
-    _surface,  # noqa: E402  (internal: re-evaluate the fill at the returned d)
     solve_surface,
 )
+from jaxdrum._solve.schemes import primary  # noqa: E402  (internal: re-evaluate the fill at the returned d)
+from jaxdrum._solve.shoot import FILL, features  # noqa: E402
 
 try:
     import reference as scipy_reference  # tests/reference.py (written independently of jaxdrum)
@@ -164,10 +165,10 @@ def take(inputs, idx):
 def fill_residual(settings, Lam, mu, alpha, d):
     """|fill - alpha| of the curve shot from the returned d with the scheme the lane used (the
     primary one: these runs have no fallback), re-evaluated rather than taken from the solve."""
-    scheme = _surface.primary(settings, jaxdrum.Zik())
+    scheme = primary(settings, jaxdrum.Zik())
     k = jnp.zeros((0,))
-    G = jax.jit(jax.vmap(lambda d, L, m: _surface._features(d, L, m, k, scheme)[0]))(d, Lam, mu)
-    return np.abs(np.asarray(G[:, _surface._FILL]) - np.asarray(alpha))
+    G = jax.jit(jax.vmap(lambda d, L, m: features(d, L, m, k, scheme)[0]))(d, Lam, mu)
+    return np.abs(np.asarray(G[:, FILL]) - np.asarray(alpha))
 
 
 # --------------------------------------------------------------------------- measurements
