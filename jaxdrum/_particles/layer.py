@@ -213,11 +213,19 @@ def _sem(per_frame):
 
 
 def _local_rms(v, half):
+    """RMS of the finite values of v within +-half stations of each station (same length as v,
+    also when v has fewer than 2 half + 1 stations, where ``np.convolve(..., "same")`` would
+    return the kernel's length)."""
     ok = np.isfinite(v)
     v2 = np.where(ok, v, 0.0) ** 2
     k = np.ones(2 * half + 1)
+    n = len(v2)
+
+    def window_sum(a):
+        return np.convolve(a, k, "full")[half : half + n]
+
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.sqrt(np.convolve(v2, k, "same") / np.convolve(ok.astype(float), k, "same"))
+        return np.sqrt(window_sum(v2) / window_sum(ok.astype(float)))
 
 
 def _total(value, per_frame, alt, floor=0.0):

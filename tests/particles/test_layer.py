@@ -138,3 +138,15 @@ def test_jaxdrum_surface_writes_the_layer_profile_when_the_dump_has_velocities(t
     h = rows[:, 3]
     assert np.nanmedian(h) == pytest.approx(H0, abs=2 * D)  # the known layer, in metres
     assert "flowing layer:" in printed and "layer_profile.csv" in printed
+
+
+def test_local_rms_keeps_the_station_count_when_stations_are_fewer_than_the_window():
+    """A short surface (a small long-drum test case gave 3 stations against a 5-station window):
+    the bin-size systematic has one value per station, each the RMS over the window's finite values."""
+    from jaxdrum._particles.layer import _local_rms
+
+    r = _local_rms(np.array([1.0, -1.0, np.nan]), 2)
+    assert r.shape == (3,)
+    np.testing.assert_allclose(r, 1.0)
+    long = np.array([3.0, 4.0, np.nan, 0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(_local_rms(long, 1)[:2], [np.sqrt(12.5), np.sqrt(12.5)])
